@@ -1,0 +1,82 @@
+"""Batching, time limit and auto-reset, applied to a whole batch of envs at once.
+
+Episodes end by time limit only (no terminal states): at `episode_length` the step is flagged
+`done = truncation = 1`, the true last observation is kept in `info["final_obs"]` (the learner
+stores it as s' and bootstraps through it), the other transition entries (`TRANSITION_KEYS`:
+subtask rewards, count cell of s') keep the values of that last step, and the env is reset with a
+fresh key, so the initial state is resampled (never a cached first state).
+
+The reset runs under one `lax.cond` on "did any env of the batch finish": with synchronous
+episodes it is paid once per episode, not at every step as a per-env select would.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from envs.base import Env, State
+
+
+def _where(mask: jax.Array, a, b):
+    def pick(x, y):
+        m = mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim))
+        return jnp.where(m, x, y)
+
+    return jax.tree.map(pick, a, b)
+
+
+# Info entries that describe the transition s -> s' rather than the state: an auto-reset keeps the
+# values of the episode's true last state for them.
+TRANSITION_KEYS = (
+    "truncation",
+    "final_obs",
+    "final_stage_values",
+    "subtask_rewards",
+    "count_cell",
+)
+
+
+class BatchedEnv:
+    """`num_envs` copies of `env` with time limit and resampling auto-reset; pure and jittable."""
+
+    def __init__(self, env: Env, num_envs: int, episode_length: int | None = None):
+        if num_envs <= 0:
+            raise ValueError(f"num_envs must be positive, got {num_envs}")
+        self.env = env
+        self.num_envs = num_envs
+        self.episode_length = episode_length or env.episode_length
+        if self.episode_length <= 0:
+            raise ValueError(f"episode_length must be positive, got {self.episode_length}")
+
+    def _decorate(self, state: State, step: jax.Array, trunc: jax.Array) -> State:
+        info = dict(state.info)
+        info["step"] = step
+        info["truncation"] = trunc.astype(jnp.float32)
+        info["final_obs"] = state.obs
+        info["final_stage_values"] = state.info["stage_values"]
+        return state.replace(info=info, done=trunc.astype(jnp.float32))
+
+    def reset(self, key: jax.Array) -> State:
+        keys = jax.random.split(key, self.num_envs)
+        state = jax.vmap(self.env.reset)(keys)
+        zeros = jnp.zeros((self.num_envs,), jnp.int32)
+        return self._decorate(state, zeros, zeros.astype(bool))
+
+    def step(self, state: State, action: jax.Array) -> State:
+        nxt = jax.vmap(self.env.step)(state, action)
+        t = state.info["step"] + 1
+        trunc = t >= self.episode_length
+        nxt = self._decorate(nxt, t, trunc)
+
+        def reset_finished(s: State) -> State:
+            keys = jax.vmap(lambda k: jax.random.split(k)[1])(s.info["rng"])
+            fresh = jax.vmap(self.env.reset)(keys)
+            info = dict(fresh.info)
+            info.update({k: s.info[k] for k in TRANSITION_KEYS})
+            info["step"] = jnp.zeros_like(t)
+            # The transition's own reward and metrics stay; the state moves on to the new episode.
+            fresh = fresh.replace(info=info, reward=s.reward, done=s.done, metrics=s.metrics)
+            return _where(trunc, fresh, s)
+
+        return jax.lax.cond(jnp.any(trunc), reset_finished, lambda s: s, nxt)

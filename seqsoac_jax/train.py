@@ -1,0 +1,459 @@
+"""The SeqSOAC learner end to end: rollout (Algorithm 4), update (Algorithm 5), chunks, evaluation.
+
+Everything lives in one pytree, `TrainState`: parameters of every option stacked on a leading
+option axis, their optimiser states and target critics, the per-option replay, the count table,
+the batch of env states, each env's current option, RNG and counters. A chunk is a `lax.scan` of
+`chunk_steps` vectorised steps, each = one rollout step of all envs + `updates_per_step` gradient
+steps of every option at once (vmapped over the option axis). `train(key)` is a pure function that
+scans chunks; the experiment commands call the jitted chunk in a host loop instead, so they can
+log and checkpoint between chunks. Seeds vmap over the leading axis of a batch of `TrainState`s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from envs.base import Env
+from envs.wrappers import BatchedEnv
+from seqsoac_jax import losses, replay
+from seqsoac_jax.config import AgentConfig, TrainConfig, check_compatible, per_option
+from seqsoac_jax.networks import Networks
+from seqsoac_jax.options import AgentSpec, chain_next, first_option, next_option
+from seqsoac_jax.tasks import count_and_bonus, option_reward_from_subtask_rewards
+
+ROLES = ("actor", "critic", "termination")
+
+
+@struct.dataclass
+class TrainState:
+    params: dict
+    target_critic: Any
+    opt_state: dict
+    replay: replay.Replay
+    counts: jax.Array
+    env_state: Any
+    option: jax.Array  # [E] current option of each env
+    rng: jax.Array
+    env_steps: jax.Array  # vectorised steps done (times num_envs = env steps)
+    grad_steps: jax.Array
+    ep_return: jax.Array  # [E] Def. 7 return of the running episode (bonus excluded)
+    ep_bonus: jax.Array  # [E] count bonus of the running episode
+    ep_max_potential: jax.Array  # [E] max Φ_task of the running episode
+
+
+def _index(tree, k):
+    return jax.tree.map(lambda x: x[k], tree)
+
+
+def _where(mask, new, old):
+    return jax.tree.map(lambda a, b: jnp.where(mask, a, b), new, old)
+
+
+class Learner:
+    """Closes over the env, its option arrays and the config; its methods are pure."""
+
+    def __init__(self, env: Env, agent: AgentConfig, train: TrainConfig):
+        check_compatible(agent, train)
+        self.env, self.agent, self.train_cfg = env, agent, train
+        self.spec = AgentSpec.from_env(env, agent.execution)
+        self.benv = BatchedEnv(env, train.num_envs)
+        n = self.spec.num_options
+        self.num_options = n
+        self.nets = Networks(
+            env.observation_size,
+            env.action_size,
+            agent.actor_hidden,
+            agent.critic_hidden,
+            agent.termination_hidden,
+        )
+        self.alpha = jnp.array(per_option(agent.alpha, n, "alpha"))
+        kappa = per_option(agent.kappa, n, "kappa")
+        if agent.execution != "options-chain":
+            kappa = (0.0,) * n  # option-critic omits termination entropy (Chapter 4); sac has none
+        self.kappa = jnp.array(kappa)
+        self.lr = {
+            "actor": jnp.array(per_option(agent.actor_lr, n, "actor_lr")),
+            "critic": jnp.array(per_option(agent.critic_lr, n, "critic_lr")),
+            "termination": jnp.array(per_option(agent.termination_lr, n, "termination_lr")),
+        }
+        self.actor_mask = jnp.asarray(self.spec.actor_mask)
+        self.critic_mask = jnp.asarray(self.spec.critic_mask)
+        self.term_mask = jnp.asarray(self.spec.term_mask)
+        self.learned = jnp.asarray(self.spec.learned)
+        self.has_actor = jnp.asarray(self.spec.has_actor)
+        tx = [optax.scale_by_adam()]
+        if agent.max_grad_norm:
+            tx.insert(0, optax.clip_by_global_norm(agent.max_grad_norm))
+        self.tx = optax.chain(*tx)
+        self.count_xi = env.count_xi
+        self.num_cells = env.count_bins.num_cells if self.spec.bonus_option is not None else 1
+        self.trace_count = 0  # how many times the chunk was traced (tests: one program per run)
+
+    # --- init -----------------------------------------------------------------------------------
+
+    def init(self, key: jax.Array) -> TrainState:
+        k_net, k_env, k_opt, k_run = jax.random.split(key, 4)
+        params = self.nets.init(k_net, self.num_options)
+        opt_state = {r: jax.vmap(self.tx.init)(params[r]) for r in ROLES}
+        env_state = self.benv.reset(k_env)
+        obs_size, a_size = self.env.observation_size, self.env.action_size
+        s_size = self.env.task.num_stages
+        example = {
+            "obs": jnp.zeros((obs_size,)),
+            "stage_values": jnp.zeros((s_size,)),
+            "action": jnp.zeros((a_size,)),
+            "reward": jnp.zeros(()),
+            "next_obs": jnp.zeros((obs_size,)),
+            "next_stage_values": jnp.zeros((s_size,)),
+            "done": jnp.zeros(()),
+        }
+        values = self.all_option_values(params, params["critic"], env_state, k_opt)
+        option = first_option(self.spec, values, k_opt, self.agent.option_temperature)
+        e = self.train_cfg.num_envs
+        return TrainState(
+            params=params,
+            target_critic=params["critic"],
+            opt_state=opt_state,
+            replay=replay.init_replay(self.num_options, self.agent.buffer_size, example),
+            counts=jnp.zeros((self.num_cells,), jnp.int32),
+            env_state=env_state,
+            option=option,
+            rng=k_run,
+            env_steps=jnp.zeros((), jnp.int32),
+            grad_steps=jnp.zeros((), jnp.int32),
+            ep_return=jnp.zeros((e,)),
+            ep_bonus=jnp.zeros((e,)),
+            ep_max_potential=jnp.zeros((e,)),
+        )
+
+    # --- acting ---------------------------------------------------------------------------------
+
+    def option_value(self, actor_k, critic_k, k, obs, stage_values, key, deterministic=False):
+        """(Q(s, k) estimate [B], action [B, A], log π [B]) for option k on a batch of states."""
+        a_learned, logp = self.nets.sample_action(
+            actor_k, obs * self.actor_mask[k], self.learned[k], key, deterministic
+        )
+        default = jax.vmap(self.spec.default_actions)(obs, stage_values)[:, k]
+        action = jnp.where(self.learned[k], a_learned, default)
+        q = self.nets.q_values(critic_k, obs * self.critic_mask[k], action).min(0)
+        return q - self.alpha[k] * logp, action, logp
+
+    def all_option_values(self, params, critics, env_state, key, obs=None, stage_values=None):
+        """Q(s, k) for every option k at the given states: [B, N] (zeros unless option-critic)."""
+        obs = env_state.obs if obs is None else obs
+        sv = env_state.info["stage_values"] if stage_values is None else stage_values
+        if self.spec.execution != "option-critic":
+            return jnp.zeros((obs.shape[0], self.num_options))
+        keys = jax.random.split(key, self.num_options)
+        v = jax.vmap(
+            lambda a, c, k, kk: self.option_value(a, c, k, obs, sv, kk)[0],
+        )(params["actor"], critics, jnp.arange(self.num_options), keys)
+        return v.T
+
+    def act(self, params, option, obs, stage_values, key, deterministic=False):
+        """Algorithm 4 line 2 for a batch of envs, each under its own option: actions [E, A]."""
+        keys = jax.random.split(key, self.num_options)
+        a_all, _ = jax.vmap(
+            lambda p, k, kk: self.nets.sample_action(
+                p, obs * self.actor_mask[k], self.learned[k], kk, deterministic
+            )
+        )(params["actor"], jnp.arange(self.num_options), keys)  # [N, E, A]
+        e = jnp.arange(obs.shape[0])
+        defaults = jax.vmap(self.spec.default_actions)(obs, stage_values)  # [E, N, A]
+        return self.spec.combine(option, a_all[option, e], defaults[e, option])
+
+    def termination_probs(self, params, option, obs):
+        """β_ω(s) of each env's current option: [E]."""
+        if not self.spec.terminates:
+            return jnp.zeros(obs.shape[:1])
+        b_all = jax.vmap(lambda p, k: self.nets.termination_prob(p, obs * self.term_mask[k]))(
+            params["termination"], jnp.arange(self.num_options)
+        )
+        return b_all[option, jnp.arange(obs.shape[0])]
+
+    def collect(self, ts: TrainState, key: jax.Array):
+        """One vectorised rollout step (Algorithm 4, T = 1) and its storage (Algorithm 5 l. 5)."""
+        k_act, k_term, k_next, k_first, k_val = jax.random.split(key, 5)
+        env_state, option = ts.env_state, ts.option
+        obs, sv = env_state.obs, env_state.info["stage_values"]
+        action = self.act(ts.params, option, obs, sv, k_act)
+        nxt = self.benv.step(env_state, action)
+        s2, sv2 = nxt.info["final_obs"], nxt.info["final_stage_values"]
+
+        if self.spec.execution == "sac":
+            task_reward = nxt.reward  # Φ_task(s') - Φ_task(s) (Chapter 4)
+        else:
+            task_reward = option_reward_from_subtask_rewards(nxt.info["subtask_rewards"], option)
+        counts, bonus = ts.counts, jnp.zeros_like(task_reward)
+        if self.spec.bonus_option is not None:
+            visit = option == self.spec.bonus_option
+            counts, bonus = count_and_bonus(counts, nxt.info["count_cell"], self.count_xi, visit)
+        reward = task_reward + bonus
+
+        beta = self.termination_probs(ts.params, option, s2)
+        terminate = jax.random.uniform(k_term, beta.shape) < beta
+        values2 = self.all_option_values(ts.params, ts.target_critic, None, k_val, s2, sv2)
+        new_option = next_option(
+            self.spec, option, terminate, values2, k_next, self.agent.option_temperature
+        )
+        done = nxt.done > 0.5
+        values_new = self.all_option_values(ts.params, ts.target_critic, nxt, k_val)
+        start = first_option(self.spec, values_new, k_first, self.agent.option_temperature)
+        new_option = jnp.where(done, start, new_option)
+
+        transition = {
+            "obs": obs,
+            "stage_values": sv,
+            "action": action,
+            "reward": reward,
+            "next_obs": s2,
+            "next_stage_values": sv2,
+            "done": jnp.zeros_like(reward),  # no terminal states: truncation bootstraps
+        }
+        rb = replay.insert(ts.replay, option, transition)
+
+        potential = nxt.metrics["task_potential"]
+        ep_return = ts.ep_return + task_reward
+        ep_bonus = ts.ep_bonus + bonus
+        ep_max = jnp.maximum(ts.ep_max_potential, potential)
+        n = self.num_options
+        onehot = jax.nn.one_hot(option, n)
+        started = jax.nn.one_hot(new_option, n) * ((new_option != option) | done)[:, None]
+        stats = {
+            "episodes": done.sum(),
+            "max_potential_sum": jnp.where(done, ep_max, 0.0).sum(),
+            "return_sum": jnp.where(done, ep_return, 0.0).sum(),
+            "bonus_sum": jnp.where(done, ep_bonus, 0.0).sum(),
+            "option_steps": onehot.sum(0),
+            "option_starts": started.sum(0),
+            "beta_sum": (onehot * beta[:, None]).sum(0),
+            "reward_sum": reward.sum(),
+        }
+        ts = ts.replace(
+            env_state=nxt,
+            option=new_option,
+            replay=rb,
+            counts=counts,
+            env_steps=ts.env_steps + 1,
+            ep_return=jnp.where(done, 0.0, ep_return),
+            ep_bonus=jnp.where(done, 0.0, ep_bonus),
+            ep_max_potential=jnp.where(done, 0.0, ep_max),
+        )
+        return ts, stats
+
+    # --- learning -------------------------------------------------------------------------------
+
+    def option_loss(self, own, omega, target_own, params_all, targets_all, batch, key):
+        """Algorithm 5 lines 10-13 for option `omega`: (loss, aux); grads wrt `own` only."""
+        cfg, n = self.agent, self.num_options
+        k_own, k_next, k_pi = jax.random.split(key, 3)
+        s, sv, a = batch["obs"], batch["stage_values"], batch["action"]
+        s2, sv2 = batch["next_obs"], batch["next_stage_values"]
+        frozen_actor = jax.lax.stop_gradient(own["actor"])
+        v_own, _, _ = self.option_value(frozen_actor, target_own, omega, s2, sv2, k_own)
+
+        if self.spec.execution == "options-chain":
+            nxt = chain_next(omega, n)
+            v_next, _, _ = self.option_value(
+                _index(params_all["actor"], nxt), _index(targets_all, nxt), nxt, s2, sv2, k_next
+            )
+        elif self.spec.execution == "option-critic":
+            keys = jax.random.split(k_next, n)
+            vals = jax.vmap(lambda p, c, k, kk: self.option_value(p, c, k, s2, sv2, kk)[0])(
+                params_all["actor"], targets_all, jnp.arange(n), keys
+            )  # [N, B]
+            probs = jax.nn.softmax(vals / cfg.option_temperature, axis=0)
+            v_next = jnp.sum(probs * vals, axis=0)  # V_Ω(s')
+        else:
+            v_next = v_own
+
+        if self.spec.terminates:
+            beta = self.nets.termination_prob(own["termination"], s2 * self.term_mask[omega])
+        else:
+            beta = jnp.zeros(s2.shape[:1])
+        kappa = self.kappa[omega]
+        u_hat = losses.arrival_value(jax.lax.stop_gradient(beta), v_own, v_next, kappa)
+        y = losses.critic_target(batch["reward"], batch["done"], cfg.gamma, u_hat)
+        q = self.nets.q_values(own["critic"], s * self.critic_mask[omega], a)
+        l_critic = losses.critic_loss(q, y)
+
+        a_l, logp = self.nets.sample_action(
+            own["actor"], s * self.actor_mask[omega], self.learned[omega], k_pi
+        )
+        default = jax.vmap(self.spec.default_actions)(s, sv)[:, omega]
+        a_pi = jnp.where(self.learned[omega], a_l, default)
+        q_pi = self.nets.q_values(
+            jax.lax.stop_gradient(own["critic"]), s * self.critic_mask[omega], a_pi
+        ).min(0)
+        l_actor = self.has_actor[omega] * losses.actor_loss(self.alpha[omega], logp, q_pi)
+
+        l_term = (
+            losses.termination_loss(beta, v_own, v_next, kappa) if self.spec.terminates else 0.0
+        )
+        aux = {
+            "critic_loss": l_critic,
+            "actor_loss": l_actor,
+            "termination_loss": jnp.asarray(l_term),
+            "q_mean": q.mean(),
+            "entropy": -logp.mean(),
+        }
+        return l_critic + l_actor + l_term, aux
+
+    def update(self, ts: TrainState, key: jax.Array):
+        """One gradient step of every option at once, each on its own batch (vmapped)."""
+        cfg, n = self.agent, self.num_options
+        k_sample, k_loss = jax.random.split(key)
+        batch = replay.sample(ts.replay, k_sample, cfg.batch_size)  # [N, B, ...]
+        ready = ts.replay.size >= max(cfg.batch_size, cfg.learning_starts)
+        params_all, targets_all = ts.params, ts.target_critic
+
+        def one(omega, own, opt_own, target_own, batch_o, key_o, ready_o):
+            grads, aux = jax.grad(self.option_loss, has_aux=True)(
+                own, omega, target_own, params_all, targets_all, batch_o, key_o
+            )
+            new_own, new_opt = {}, {}
+            for r in ROLES:
+                upd, new_opt[r] = self.tx.update(grads[r], opt_own[r])
+                lr = self.lr[r][omega]
+                new_own[r] = jax.tree.map(lambda p, u, lr=lr: p - lr * u, own[r], upd)
+            new_target = jax.tree.map(
+                lambda t, p: (1 - cfg.tau) * t + cfg.tau * p, target_own, new_own["critic"]
+            )
+            keep = lambda new, old: _where(ready_o, new, old)  # noqa: E731
+            return keep(new_own, own), keep(new_opt, opt_own), keep(new_target, target_own), aux
+
+        params, opt_state, target, aux = jax.vmap(one)(
+            jnp.arange(n),
+            ts.params,
+            ts.opt_state,
+            ts.target_critic,
+            batch,
+            jax.random.split(k_loss, n),
+            ready,
+        )
+        aux = {k: jnp.where(ready, v, 0.0) for k, v in aux.items()}
+        aux["updated"] = ready.astype(jnp.float32)
+        ts = ts.replace(
+            params=params,
+            opt_state=opt_state,
+            target_critic=target,
+            grad_steps=ts.grad_steps + jnp.any(ready),
+        )
+        return ts, aux
+
+    def step(self, ts: TrainState, _=None):
+        rng, k_collect, k_update = jax.random.split(ts.rng, 3)
+        ts, stats = self.collect(ts.replace(rng=rng), k_collect)
+
+        def grad_step(carry, k):
+            carry, aux = self.update(carry, k)
+            return carry, aux
+
+        ts, aux = jax.lax.scan(
+            grad_step, ts, jax.random.split(k_update, self.agent.updates_per_step)
+        )
+        stats.update({k: v.sum(0) for k, v in aux.items()})
+        return ts, stats
+
+    def chunk(self, ts: TrainState):
+        """`chunk_steps` vectorised steps under one scan; returns (state, chunk metrics)."""
+        self.trace_count += 1
+        ts, stats = jax.lax.scan(self.step, ts, None, length=self.train_cfg.chunk_steps)
+        return ts, summarize(jax.tree.map(lambda x: x.sum(0), stats), self.spec.names)
+
+    def train(self, key: jax.Array, progress: Callable | None = None):
+        """Pure end-to-end training: init + every chunk under one scan; metrics stacked [C, ...]."""
+
+        def body(ts, _):
+            ts, metrics = self.chunk(ts)
+            if progress is not None:
+                jax.debug.callback(progress, ts.env_steps * self.train_cfg.num_envs, metrics)
+            return ts, metrics
+
+        ts = self.init(key)
+        return jax.lax.scan(body, ts, None, length=self.train_cfg.num_chunks)
+
+    # --- evaluation -----------------------------------------------------------------------------
+
+    def evaluate(self, params, target_critic, key, num_episodes: int, deterministic=True):
+        """Whole episodes; `deterministic` takes the actors' mean actions and the argmax of π_Ω.
+
+        Terminations stay Bernoulli samples of β (the entropy term of Eq. 3.8 keeps β away from
+        0 and 1 wherever the option values agree, so a β > 0.5 threshold would freeze the chain
+        there). Returns per-step `task_potential`, `option`, `reward` [T, E] and the per-episode
+        `max_potential` and `return` [E].
+        """
+        benv = BatchedEnv(self.env, num_episodes)
+        k_reset, k_first, k_run = jax.random.split(key, 3)
+        state = benv.reset(k_reset)
+        values = self.all_option_values(params, target_critic, state, k_first)
+        option = first_option(
+            self.spec, values, k_first, self.agent.option_temperature, greedy=deterministic
+        )
+
+        def body(carry, k):
+            state, option = carry
+            k_act, k_term, k_next, k_val = jax.random.split(k, 4)
+            obs, sv = state.obs, state.info["stage_values"]
+            action = self.act(params, option, obs, sv, k_act, deterministic)
+            nxt = benv.step(state, action)
+            if self.spec.execution == "sac":
+                r = nxt.reward
+            else:
+                r = option_reward_from_subtask_rewards(nxt.info["subtask_rewards"], option)
+            s2 = nxt.info["final_obs"]
+            beta = self.termination_probs(params, option, s2)
+            terminate = jax.random.uniform(k_term, beta.shape) < beta
+            values2 = self.all_option_values(
+                params, target_critic, None, k_val, s2, nxt.info["final_stage_values"]
+            )
+            new_option = next_option(
+                self.spec,
+                option,
+                terminate,
+                values2,
+                k_next,
+                self.agent.option_temperature,
+                greedy=deterministic,
+            )
+            out = {"task_potential": nxt.metrics["task_potential"], "option": option, "reward": r}
+            return (nxt, new_option), out
+
+        steps = jax.random.split(k_run, self.env.episode_length)
+        _, traj = jax.lax.scan(body, (state, option), steps)
+        traj["max_potential"] = traj["task_potential"].max(0)
+        traj["return"] = traj["reward"].sum(0)
+        return traj
+
+
+def summarize(sums: dict, names: tuple[str, ...]) -> dict:
+    """Chunk sums -> namespaced metrics (pure jnp; NaN where no episode ended in the chunk)."""
+    eps = sums["episodes"]
+    per_ep = lambda k: jnp.where(eps > 0, sums[k] / jnp.maximum(eps, 1), jnp.nan)  # noqa: E731
+    steps = sums["option_steps"]
+    upd = jnp.maximum(sums["updated"], 1.0)
+    out = {
+        "train/episodes": eps,
+        "train/max_task_potential": per_ep("max_potential_sum"),
+        "train/episode_return": per_ep("return_sum"),
+        "train/episode_bonus": per_ep("bonus_sum"),
+    }
+    for i, name in enumerate(names):
+        out[f"options/{name}/share"] = steps[i] / jnp.maximum(steps.sum(), 1.0)
+        out[f"options/{name}/mean_duration"] = steps[i] / jnp.maximum(sums["option_starts"][i], 1.0)
+        out[f"options/{name}/mean_beta"] = sums["beta_sum"][i] / jnp.maximum(steps[i], 1.0)
+        for k in ("critic_loss", "actor_loss", "termination_loss", "q_mean", "entropy"):
+            out[f"loss/{name}/{k}"] = sums[k][i] / upd[i]
+    out["train/updates"] = sums["updated"].sum()
+    return out
+
+
+def replicate_seeds(learner: Learner, key: jax.Array, num_seeds: int) -> TrainState:
+    """A batch of independent TrainStates on a leading seed axis."""
+    return jax.vmap(learner.init)(jax.random.split(key, num_seeds))
