@@ -386,8 +386,8 @@ class Learner:
 
         Terminations stay Bernoulli samples of β (the entropy term of Eq. 3.8 keeps β away from
         0 and 1 wherever the option values agree, so a β > 0.5 threshold would freeze the chain
-        there). Returns per-step `task_potential`, `option`, `reward` [T, E] and the per-episode
-        `max_potential` and `return` [E].
+        there). Returns per-step `task_potential` (of s'), `option` and `stage_values` (of the state
+        it acted in), `reward` [T, E, ...], and the per-episode `max_potential`, `return` [E].
         """
         benv = BatchedEnv(self.env, num_episodes)
         k_reset, k_first, k_run = jax.random.split(key, 3)
@@ -422,7 +422,12 @@ class Learner:
                 self.agent.option_temperature,
                 greedy=deterministic,
             )
-            out = {"task_potential": nxt.metrics["task_potential"], "option": option, "reward": r}
+            out = {
+                "task_potential": nxt.metrics["task_potential"],
+                "option": option,
+                "stage_values": sv,
+                "reward": r,
+            }
             return (nxt, new_option), out
 
         steps = jax.random.split(k_run, self.env.episode_length)

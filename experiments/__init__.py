@@ -1,0 +1,1 @@
+"""Runnable entry points: python -m experiments.switches / .bring_ball / .door."""

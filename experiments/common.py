@@ -1,0 +1,250 @@
+"""The shared driver of the experiment commands: CLI, run folder, logs, checkpoints, resume.
+
+`main(env_name, make_env, default_args)` parses a typed CLI (tyro), validates everything before
+anything compiles, then runs the jitted chunk of `seqsoac_jax.train.Learner` in a host loop over
+a batch of seeds (vmapped in one program): a progress bar with live headline metrics, metrics as
+JSONL and TensorBoard, a full-state checkpoint every few chunks and on Ctrl-C, and a final
+deterministic evaluation. `--resume RUN` continues a run from its last checkpoint and refuses a
+folder written by another config.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from seqsoac_jax import checkpoint
+from seqsoac_jax.config import EXECUTION_MODELS, TrainConfig, check_compatible, to_json
+from seqsoac_jax.evaluation import option_use
+from seqsoac_jax.presets import preset
+from seqsoac_jax.train import Learner
+
+
+@dataclasses.dataclass
+class Args:
+    """Train an agent on a sequential task and write a run folder."""
+
+    agent: str = "options-chain"
+    """options-chain | option-critic | sac"""
+    num_envs: int = 64
+    seeds: int = 1
+    """number of seeds, vmapped in one program"""
+    seed: int = 0
+    total_steps: int = 200_000
+    """env steps per seed"""
+    chunk_steps: int = 100
+    """vectorised steps per compiled chunk (one host callback per chunk)"""
+    preset: str = "fast"
+    """hyperparameter preset: thesis | fast"""
+    physics: str = "fast"
+    """physics configuration of MJX envs: fidelity | fast (ignored by the toy task)"""
+    out: str = "runs"
+    resume: str | None = None
+    """a run folder to continue from its last checkpoint"""
+    checkpoint_every: int = 10
+    """chunks between checkpoints"""
+    eval_episodes: int = 8
+    override: tuple[str, ...] = ()
+    """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
+    tensorboard: bool = True
+
+
+def parse_overrides(items) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"error: override {item!r} is not of the form key=value")
+        k, v = item.split("=", 1)
+        try:
+            out[k] = ast.literal_eval(v)
+        except (ValueError, SyntaxError):
+            out[k] = v
+    return out
+
+
+def build(env_name: str, make_env: Callable, args: Args):
+    """Validate the CLI and build (env, learner, config JSON); every error is one clear line."""
+    if args.agent not in EXECUTION_MODELS:
+        raise SystemExit(f"error: unknown agent {args.agent!r}; choose one of {EXECUTION_MODELS}")
+    try:
+        env = make_env(args)
+        agent = preset(env_name, args.preset, args.agent, **parse_overrides(args.override))
+        train = TrainConfig(
+            num_envs=args.num_envs,
+            total_steps=args.total_steps,
+            chunk_steps=args.chunk_steps,
+            num_seeds=args.seeds,
+            seed=args.seed,
+            eval_episodes=args.eval_episodes,
+        )
+        check_compatible(agent, train)
+    except (ValueError, TypeError) as e:
+        raise SystemExit(f"error: {e}") from None
+    learner = Learner(env, agent, train)
+    run_cfg = {"env": env_name, "physics": args.physics, "preset": args.preset}
+    config_json = json.dumps(
+        {**json.loads(to_json(agent, train)), "Run": run_cfg}, indent=2, sort_keys=True
+    )
+    return env, learner, config_json
+
+
+class Logger:
+    def __init__(self, run_dir: str, tensorboard: bool):
+        self.jsonl = open(os.path.join(run_dir, "metrics.jsonl"), "a")
+        self.tb = None
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self.tb = SummaryWriter(os.path.join(run_dir, "tb"))
+
+    def log(self, step: int, metrics: dict):
+        self.jsonl.write(json.dumps({"env_steps": step, **metrics}) + "\n")
+        self.jsonl.flush()
+        if self.tb is not None:
+            for k, v in metrics.items():
+                if isinstance(v, float) and math.isfinite(v):
+                    self.tb.add_scalar(k, v, step)
+
+    def close(self):
+        self.jsonl.close()
+        if self.tb is not None:
+            self.tb.close()
+
+
+def seed_means(metrics) -> dict:
+    """Chunk metrics [S, ...] -> per-metric mean over seeds (NaN-aware) and per-seed lists."""
+    out = {}
+    for k, v in metrics.items():
+        v = np.asarray(v, np.float64)
+        out[k] = float(np.nanmean(v)) if np.any(np.isfinite(v)) else float("nan")
+        if k.startswith("train/max_task_potential") or k == "train/episode_return":
+            out[k + "/per_seed"] = [float(x) for x in v]
+    return out
+
+
+def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str:
+    import tyro
+    from tqdm import tqdm
+
+    args = tyro.cli(Args, default=defaults or Args())
+    _, learner, config_json = build(env_name, make_env, args)
+    cfg = learner.train_cfg
+
+    if args.resume:
+        run_dir = args.resume
+        ckpt = checkpoint.latest(run_dir)
+        if ckpt is None:
+            raise SystemExit(f"error: no checkpoint in {run_dir!r} to resume from")
+        with open(os.path.join(ckpt, checkpoint.META)) as f:
+            saved = json.load(f)["config"]
+        if saved != json.loads(config_json):
+            diff = sorted(
+                k
+                for k in set(saved) | set(json.loads(config_json))
+                if saved.get(k) != json.loads(config_json).get(k)
+            )
+            raise SystemExit(
+                f"error: {run_dir!r} was written by another config (sections {diff} differ)"
+            )
+    else:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        run_dir = os.path.join(args.out, f"{env_name}__{args.agent}__{args.seed}__{stamp}")
+        os.makedirs(run_dir, exist_ok=True)
+    with open(os.path.join(run_dir, "config.json"), "w") as f:
+        f.write(config_json)
+    print(f"run folder: {run_dir}")
+
+    init = jax.jit(jax.vmap(learner.init))
+    chunk_fn = jax.jit(jax.vmap(learner.chunk))
+    keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.num_seeds)
+    t0 = time.time()
+    ts = init(keys)
+    start = 0
+    if args.resume:
+        ts, start = checkpoint.load(ckpt, ts, config_json)
+        print(f"resumed from {ckpt} (chunk {start})")
+    # Compile the chunk apart from training time (AOT lowering does not run it).
+    compiled = chunk_fn.lower(ts).compile()
+    compile_s = time.time() - t0
+    print(f"compiled in {compile_s:.1f} s")
+
+    logger = Logger(run_dir, args.tensorboard)
+    steps_per_chunk = cfg.num_envs * cfg.chunk_steps
+    bar = tqdm(total=cfg.num_chunks, initial=start, unit="chunk", dynamic_ncols=True)
+    done_chunk = start
+    train_s = 0.0
+    try:
+        for c in range(start, cfg.num_chunks):
+            t = time.time()
+            ts, metrics = compiled(ts)
+            metrics = jax.device_get(metrics)
+            dt = time.time() - t
+            train_s += dt
+            done_chunk = c + 1
+            m = seed_means(metrics)
+            if not np.all(np.isfinite(np.asarray(jax.tree.leaves(ts.params)[0]))):
+                raise FloatingPointError(f"non-finite parameters after chunk {done_chunk}")
+            m["perf/env_steps_per_s"] = steps_per_chunk * cfg.num_seeds / dt
+            m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
+            m["perf/compile_s"] = compile_s
+            logger.log(done_chunk * steps_per_chunk, m)
+            bar.set_postfix(
+                max_pot=f"{m['train/max_task_potential']:.1f}",
+                ret=f"{m['train/episode_return']:.1f}",
+                sps=f"{m['perf/env_steps_per_s']:.0f}",
+            )
+            bar.update(1)
+            if done_chunk % args.checkpoint_every == 0 or done_chunk == cfg.num_chunks:
+                checkpoint.save(run_dir, done_chunk, ts, config_json)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: checkpointing chunk {done_chunk}")
+        checkpoint.save(run_dir, done_chunk, ts, config_json)
+        logger.close()
+        sys.exit(130)
+    except FloatingPointError as e:
+        logger.close()
+        msg = f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints"
+        raise SystemExit(msg) from None
+    bar.close()
+    logger.close()
+    print(
+        f"trained {done_chunk * steps_per_chunk:,} env steps per seed in {train_s:.1f} s "
+        f"(+ {compile_s:.1f} s compile)"
+    )
+
+    summary = evaluate_run(learner, ts, cfg.eval_episodes, jax.random.PRNGKey(cfg.seed + 1))
+    with open(os.path.join(run_dir, "eval.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
+    return run_dir
+
+
+def evaluate_run(learner: Learner, ts, num_episodes: int, key) -> dict:
+    """Deterministic evaluation of every seed: max potential, return, option use."""
+    ev = jax.jit(
+        jax.vmap(lambda p, t, k: learner.evaluate(p, t, k, num_episodes), in_axes=(0, 0, None))
+    )
+    traj = jax.device_get(ev(ts.params, ts.target_critic, key))
+    per_seed_use = [
+        option_use(learner.env.task, traj["option"][i], traj["stage_values"][i])
+        for i in range(traj["option"].shape[0])
+    ]
+    max_pot = traj["max_potential"].mean(1)
+    return {
+        "eval/max_task_potential": float(max_pot.mean()),
+        "eval/max_task_potential_std": float(max_pot.std()),
+        "eval/max_task_potential/per_seed": [float(x) for x in max_pot],
+        "eval/episode_return": float(traj["return"].mean()),
+        "eval/partition_score": float(np.mean([u["partitioned"].mean() for u in per_seed_use])),
+        "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
+        "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
+    }

@@ -1,0 +1,67 @@
+"""Full-state checkpoints: everything a run needs to continue exactly where it stopped.
+
+The whole `TrainState` pytree (parameters, optimiser states, target critics, per-option replay,
+count table, env states, current options, RNG, counters, running episode statistics) is saved with
+orbax, beside a JSON record of the config and the chunk index. Restoring a checkpoint and going on
+gives the same result as a run that was never stopped (tested on the toy task).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+META = "meta.json"
+
+
+def latest(run_dir: str) -> str | None:
+    """The newest `ckpt_<chunk>` folder of a run, or None."""
+    root = os.path.join(run_dir, "checkpoints")
+    if not os.path.isdir(root):
+        return None
+    done = [
+        d
+        for d in os.listdir(root)
+        if d.startswith("ckpt_") and os.path.exists(os.path.join(root, d, META))
+    ]
+    if not done:
+        return None
+    return os.path.join(root, max(done, key=lambda d: int(d.split("_")[1])))
+
+
+def save(run_dir: str, chunk: int, state: Any, config_json: str) -> str:
+    """Write `state` after `chunk` chunks; the meta file is written last, marking it complete."""
+    path = os.path.abspath(os.path.join(run_dir, "checkpoints", f"ckpt_{chunk:08d}"))
+    host = jax.tree.map(np.asarray, state)
+    with ocp.StandardCheckpointer() as ckptr:
+        ckptr.save(os.path.join(path, "state"), host, force=True)
+        ckptr.wait_until_finished()
+    with open(os.path.join(path, META), "w") as f:
+        json.dump({"chunk": chunk, "config": json.loads(config_json)}, f, indent=2)
+    return path
+
+
+def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
+    """Restore a checkpoint into the structure of `like`; refuse one of another config."""
+    with open(os.path.join(path, META)) as f:
+        meta = json.load(f)
+    if meta["config"] != json.loads(config_json):
+        saved, now = meta["config"], json.loads(config_json)
+        diff = sorted(
+            f"{sec}.{k}"
+            for sec in set(saved) | set(now)
+            for k in set(saved.get(sec, {})) | set(now.get(sec, {}))
+            if saved.get(sec, {}).get(k) != now.get(sec, {}).get(k)
+        )
+        raise ValueError(
+            f"checkpoint {path} was written by another config (differs in: {', '.join(diff)})"
+        )
+    target = jax.tree.map(lambda x: np.zeros(x.shape, x.dtype), like)
+    with ocp.StandardCheckpointer() as ckptr:
+        state = ckptr.restore(os.path.abspath(os.path.join(path, "state")), target)
+    return jax.tree.map(jax.numpy.asarray, state), int(meta["chunk"])

@@ -1,0 +1,109 @@
+"""Named agent configurations: the thesis's hyperparameters and small ones for the toy task.
+
+`thesis` presets copy Tables 4.5-4.9 (bring_ball, γ = 0.98) and 4.14-4.18 (door, γ = 0.95); per
+option values are in chain order (reach, grasp, place / pull). The grasp options have no actor, so
+their actor values are unused (0 here). The thesis gives no batch size, buffer size or update
+ratio: these are the project's choices (batch 256 per option, 10^6 transitions per option, one
+gradient step per option per vectorised step).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from seqsoac_jax.config import AgentConfig
+
+THESIS_COMMON = dict(tau=5e-3, batch_size=256, buffer_size=1_000_000, learning_starts=10_000)
+
+
+def bring_ball_thesis(execution: str = "options-chain") -> AgentConfig:
+    if execution == "sac":  # Tables 4.8, 4.9
+        return AgentConfig(
+            execution="sac",
+            gamma=0.98,
+            actor_hidden=(200, 100),
+            actor_lr=5e-4,
+            alpha=1e-3,
+            critic_hidden=(300, 200),
+            critic_lr=3e-5,
+            **THESIS_COMMON,
+        )
+    return AgentConfig(  # Tables 4.5, 4.6, 4.7
+        execution=execution,
+        gamma=0.98,
+        actor_hidden=(200, 100),
+        actor_lr=(5e-4, 5e-4, 5e-4),
+        alpha=(1e-4, 0.0, 1e-3),
+        critic_hidden=(300, 200),
+        critic_lr=(3e-5, 3e-5, 3e-5),
+        termination_hidden=(200, 200),
+        termination_lr=(5e-7, 5e-7, 5e-7),
+        kappa=(0.5, 0.5, 0.5),
+        **THESIS_COMMON,
+    )
+
+
+def door_thesis(execution: str = "options-chain") -> AgentConfig:
+    if execution == "sac":  # Tables 4.17, 4.18
+        return AgentConfig(
+            execution="sac",
+            gamma=0.95,
+            actor_hidden=(300, 200),
+            actor_lr=3e-4,
+            alpha=1e-3,
+            critic_hidden=(300, 200),
+            critic_lr=3e-5,
+            **THESIS_COMMON,
+        )
+    return AgentConfig(  # Tables 4.14, 4.15, 4.16
+        execution=execution,
+        gamma=0.95,
+        actor_hidden=(200, 200),
+        actor_lr=(1e-3, 1e-3, 3e-4),
+        alpha=(1e-4, 0.0, 1e-3),
+        critic_hidden=(300, 200),
+        critic_lr=(1e-4, 1e-4, 3e-5),
+        termination_hidden=(200, 200),
+        termination_lr=(5e-7, 5e-7, 5e-7),
+        kappa=(0.5, 0.5, 0.5),
+        **THESIS_COMMON,
+    )
+
+
+def switches_fast(execution: str = "options-chain") -> AgentConfig:
+    """Small networks and fast learning rates: the toy task learns in well under a minute (CPU)."""
+    return AgentConfig(
+        execution=execution,
+        gamma=0.95,
+        actor_hidden=(64, 64),
+        critic_hidden=(64, 64),
+        termination_hidden=(32, 32),
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        termination_lr=1e-4,
+        alpha=0.01,
+        kappa=0.05,
+        batch_size=128,
+        buffer_size=20_000,
+        learning_starts=256,
+    )
+
+
+PRESETS = {
+    ("bring_ball", "thesis"): bring_ball_thesis,
+    ("door", "thesis"): door_thesis,
+    ("switches", "fast"): switches_fast,
+    ("switches", "thesis"): switches_fast,  # the thesis has no numbers for its toy example
+}
+
+
+def preset(env_name: str, name: str, execution: str, **overrides) -> AgentConfig:
+    """The named preset for an env, with `overrides` applied (validated again)."""
+    try:
+        factory = PRESETS[(env_name, name)]
+    except KeyError:
+        known = sorted({n for e, n in PRESETS if e == env_name})
+        raise ValueError(
+            f"no preset {name!r} for env {env_name!r}; known for it: {known or 'none'}"
+        ) from None
+    return dataclasses.replace(factory(execution), **overrides)

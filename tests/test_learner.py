@@ -1,0 +1,254 @@
+"""The SeqSOAC learner: objectives, option logic, replay routing, update isolation, one program."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs.switches import Switches
+from seqsoac_jax import losses, replay
+from seqsoac_jax.config import AgentConfig, TrainConfig
+from seqsoac_jax.evaluation import option_groups, option_use, progress
+from seqsoac_jax.networks import bernoulli_entropy
+from seqsoac_jax.options import AgentSpec, chain_next, next_option, option_policy
+from seqsoac_jax.train import Learner
+
+TINY = dict(
+    actor_hidden=(16,),
+    critic_hidden=(16,),
+    termination_hidden=(8,),
+    batch_size=8,
+    buffer_size=256,
+    learning_starts=8,
+)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return Switches()
+
+
+@pytest.fixture(scope="module")
+def learner(env):
+    return Learner(env, AgentConfig(**TINY), TrainConfig(num_envs=4, chunk_steps=5))
+
+
+# --- objectives on hand-computed numbers -------------------------------------------------------
+
+
+def test_arrival_value_and_targets_by_hand():
+    beta, v_own, v_next, kappa = (
+        jnp.array([0.3, 0.0]),
+        jnp.array([2.0, 1.0]),
+        jnp.array([5.0, 4.0]),
+        0.5,
+    )
+    h = -(0.3 * math.log(0.3) + 0.7 * math.log(0.7))
+    u = losses.arrival_value(beta, v_own, v_next, kappa)
+    np.testing.assert_allclose(u, [0.7 * 2 + 0.3 * 5 + 0.5 * h, 1.0], rtol=1e-5, atol=1e-5)
+    y = losses.critic_target(jnp.array([1.0, -1.0]), jnp.zeros(2), 0.98, u)
+    np.testing.assert_allclose(y, [1 + 0.98 * float(u[0]), -1 + 0.98 * 1.0], atol=1e-4)
+    q = jnp.array([[1.0, 2.0], [0.0, 0.0]])
+    assert float(losses.critic_loss(q, jnp.array([2.0, 2.0]))) == pytest.approx(0.5 + 4.0)
+    assert float(losses.actor_loss(0.1, jnp.array([-1.0, 1.0]), jnp.array([3.0, 5.0]))) == (
+        pytest.approx(-4.0)
+    )
+    assert float(bernoulli_entropy(jnp.array(0.5))) == pytest.approx(math.log(2))
+
+
+def test_termination_gradient_follows_the_advantage_and_the_entropy():
+    """Line 13: ascent on Û raises β where the next option is worth more, lowers it otherwise;
+    with equal values the κ H(β) term pulls β towards 0.5 (Section 3.5)."""
+
+    def grad_logit(logit, v_own, v_next, kappa):
+        f = lambda z: losses.termination_loss(jax.nn.sigmoid(z), v_own, v_next, kappa)  # noqa: E731
+        return float(jax.grad(f)(jnp.array(logit)))
+
+    assert grad_logit(0.0, 1.0, 3.0, 0.0) < 0  # loss falls as β rises: β goes up
+    assert grad_logit(0.0, 3.0, 1.0, 0.0) > 0
+    assert grad_logit(2.0, 1.0, 1.0, 0.5) > 0  # β = 0.88 drifts down to 0.5
+    assert grad_logit(-2.0, 1.0, 1.0, 0.5) < 0
+    # dÛ/dβ = (v_next - v_own) + κ log((1 - β)/β); times dβ/dz = β(1 - β).
+    b = 1 / (1 + math.exp(-0.7))
+    expected = -((3.0 - 1.0) + 0.5 * math.log((1 - b) / b)) * b * (1 - b)
+    assert grad_logit(0.7, 1.0, 3.0, 0.5) == pytest.approx(expected, rel=1e-4)
+
+
+def test_option_loss_critic_target_matches_a_hand_composition(learner):
+    """The critic's target inside the learner is r + γ Û with Û built from the target critics of
+    ω and of the chain's successor ω' (Algorithm 5 line 10)."""
+    ts = learner.init(jax.random.PRNGKey(1))
+    rng = np.random.default_rng(0)
+    b, obs_size = 8, learner.env.observation_size
+    batch = {
+        "obs": jnp.asarray(rng.normal(size=(b, obs_size)), jnp.float32),
+        "stage_values": jnp.ones((b, 5)),
+        "action": jnp.asarray(rng.uniform(-1, 1, (b, 3)), jnp.float32),
+        "reward": jnp.asarray(rng.normal(size=b), jnp.float32),
+        "next_obs": jnp.asarray(rng.normal(size=(b, obs_size)), jnp.float32),
+        "next_stage_values": jnp.ones((b, 5)),
+        "done": jnp.zeros(b),
+    }
+    omega, key = 4, jax.random.PRNGKey(7)
+    own = jax.tree.map(lambda x: x[omega], ts.params)
+    target_own = jax.tree.map(lambda x: x[omega], ts.target_critic)
+    _, aux = learner.option_loss(own, omega, target_own, ts.params, ts.target_critic, batch, key)
+
+    k_own, k_next, _ = jax.random.split(key, 3)
+    nxt = 0  # the last option wraps to the first
+    v_own, _, _ = learner.option_value(
+        own["actor"], target_own, omega, batch["next_obs"], batch["next_stage_values"], k_own
+    )
+    v_next, _, _ = learner.option_value(
+        jax.tree.map(lambda x: x[nxt], ts.params["actor"]),
+        jax.tree.map(lambda x: x[nxt], ts.target_critic),
+        nxt,
+        batch["next_obs"],
+        batch["next_stage_values"],
+        k_next,
+    )
+    beta = learner.nets.termination_prob(
+        own["termination"], batch["next_obs"] * learner.term_mask[omega]
+    )
+    kappa = learner.agent.kappa
+    h = bernoulli_entropy(beta)
+    y = batch["reward"] + learner.agent.gamma * ((1 - beta) * v_own + beta * v_next + kappa * h)
+    q = learner.nets.q_values(
+        own["critic"], batch["obs"] * learner.critic_mask[omega], batch["action"]
+    )
+    expected = float(jnp.sum(jnp.mean((q - y[None]) ** 2, axis=-1)))
+    assert float(aux["critic_loss"]) == pytest.approx(expected, rel=1e-5)
+
+
+# --- options -----------------------------------------------------------------------------------
+
+
+def test_chain_next_wraps_around():
+    np.testing.assert_array_equal(chain_next(jnp.arange(5), 5), [1, 2, 3, 4, 0])
+
+
+def test_next_option_per_execution_model(env):
+    chain = AgentSpec.from_env(env, "options-chain")
+    opt = jnp.array([0, 2, 4, 4])
+    term = jnp.array([True, False, True, False])
+    key = jax.random.PRNGKey(0)
+    np.testing.assert_array_equal(next_option(chain, opt, term, None, key), [1, 2, 0, 4])
+    sac = AgentSpec.from_env(env, "sac")
+    assert sac.num_options == 1 and sac.learned.all() and not sac.terminates
+
+
+def test_option_critic_samples_from_the_softmax_over_option_values(env):
+    spec = AgentSpec.from_env(env, "option-critic")
+    values = jnp.array([1.0, 0.0, 2.0, -1.0, 0.5])
+    n = 20000
+    picks = next_option(
+        spec,
+        jnp.zeros(n, jnp.int32),
+        jnp.ones(n, bool),
+        jnp.broadcast_to(values, (n, 5)),
+        jax.random.PRNGKey(3),
+        temperature=0.7,
+    )
+    freq = np.bincount(np.asarray(picks), minlength=5) / n
+    np.testing.assert_allclose(freq, option_policy(values, 0.7), atol=0.015)
+
+
+def test_default_action_merge(env, learner):
+    obs = jnp.zeros((3, env.observation_size))
+    sv = jnp.zeros((3, 5))
+    option = jnp.array([0, 1, 4])
+    actions = learner.act(
+        learner.init(jax.random.PRNGKey(0)).params, option, obs, sv, jax.random.PRNGKey(1)
+    )
+    assert float(actions[0, 2]) == -1.0 and float(actions[2, 2]) == -1.0  # move: press off
+    np.testing.assert_array_equal(actions[1], [0.0, 0.0, 1.0])  # turn on: fixed entirely
+    assert np.all(np.abs(np.asarray(actions[[0, 2], :2])) < 1.0)  # learned dims from the actor
+    assert np.any(np.asarray(actions[[0, 2], :2]) != 0.0)
+
+
+def test_masked_inputs_have_zero_gradient(learner):
+    params = learner.init(jax.random.PRNGKey(0)).params
+    obs = jnp.ones((learner.env.observation_size,))
+    for k in range(learner.num_options):
+        p = jax.tree.map(lambda x, k=k: x[k], params)
+
+        def actor_out(o, p=p, k=k):
+            return learner.nets.actor_dist(p["actor"], o * learner.actor_mask[k])[0].sum()
+
+        def term_out(o, p=p, k=k):
+            return learner.nets.termination_prob(p["termination"], o * learner.term_mask[k])
+
+        for fn, mask in ((actor_out, learner.actor_mask[k]), (term_out, learner.term_mask[k])):
+            g = np.asarray(jax.grad(fn)(obs))
+            assert np.all(g[np.asarray(mask) == 0] == 0.0)
+            if np.asarray(mask).any():
+                assert np.any(g[np.asarray(mask) == 1] != 0.0)
+
+
+# --- replay routing and update isolation -------------------------------------------------------
+
+
+def test_transitions_land_in_their_options_buffer_only():
+    rb = replay.init_replay(3, 4, {"x": jnp.zeros(())})
+    option = jnp.array([2, 0, 2, 2, 1, 2, 2])
+    rb = replay.insert(rb, option, {"x": jnp.arange(1.0, 8.0)})
+    np.testing.assert_array_equal(rb.size, [1, 1, 4])
+    np.testing.assert_array_equal(rb.ptr, [1, 1, 1])  # option 2 wrapped: 5 into 4 slots
+    np.testing.assert_array_equal(rb.data["x"][0], [2, 0, 0, 0])
+    np.testing.assert_array_equal(rb.data["x"][1], [5, 0, 0, 0])
+    np.testing.assert_array_equal(rb.data["x"][2], [7, 3, 4, 6])  # 1 was overwritten by 7
+    batch = replay.sample(rb, jax.random.PRNGKey(0), 64)
+    assert set(np.asarray(batch["x"][2]).tolist()) <= {3.0, 4.0, 6.0, 7.0}
+    assert set(np.asarray(batch["x"][0]).tolist()) == {2.0}
+
+
+def test_update_of_one_option_leaves_the_others_untouched(learner, env):
+    ts = learner.init(jax.random.PRNGKey(0))
+    # Fill only option 3's buffer.
+    n = 16
+    obs = jax.random.normal(jax.random.PRNGKey(1), (n, env.observation_size))
+    trans = {
+        "obs": obs,
+        "stage_values": jnp.ones((n, 5)),
+        "action": jnp.zeros((n, 3)),
+        "reward": jnp.ones(n),
+        "next_obs": obs,
+        "next_stage_values": jnp.ones((n, 5)),
+        "done": jnp.zeros(n),
+    }
+    ts = ts.replace(replay=replay.insert(ts.replay, jnp.full(n, 3), trans))
+    new, aux = jax.jit(learner.update)(ts, jax.random.PRNGKey(2))
+    np.testing.assert_array_equal(aux["updated"], [0, 0, 0, 1, 0])
+    for role in ("critic", "termination"):
+        for a, b in zip(
+            jax.tree.leaves(ts.params[role]), jax.tree.leaves(new.params[role]), strict=True
+        ):
+            changed = np.any(np.asarray(a != b).reshape(5, -1), axis=1)
+            np.testing.assert_array_equal(changed, [False, False, False, True, False])
+
+
+# --- one program ---------------------------------------------------------------------------
+
+
+def test_whole_run_is_one_compiled_program(env):
+    lr = Learner(env, AgentConfig(**TINY), TrainConfig(num_envs=4, chunk_steps=3))
+    chunk = jax.jit(lr.chunk)
+    ts = lr.init(jax.random.PRNGKey(0))
+    for _ in range(4):
+        ts, metrics = chunk(ts)
+    assert lr.trace_count == 1
+    assert int(ts.env_steps) == 12
+    assert all(
+        np.all(np.isfinite(np.asarray(v))) or k.startswith("train/") for k, v in metrics.items()
+    )
+
+
+def test_progress_and_groups(env):
+    task = env.task
+    np.testing.assert_array_equal(option_groups(task), [0, 0, 1, 1, 2])
+    sv = jnp.array([[0.5, 0, 0.1, 1, 0.2], [1, 1, 0.3, 0, 0.2], [1, 1, 1, 1, 0.9]])
+    np.testing.assert_array_equal(progress(task, sv), [0, 1, 2])
+    use = option_use(task, jnp.array([[0], [2], [0]]), sv[:, None])
+    np.testing.assert_array_equal(use["partitioned"], [False])  # option 0 after switch 2 is on
