@@ -87,9 +87,9 @@ def build(env_name: str, make_env: Callable, args: Args):
             eval_episodes=args.eval_episodes,
         )
         check_compatible(agent, train)
+        learner = Learner(env, agent, train)
     except (ValueError, TypeError) as e:
         raise SystemExit(f"error: {e}") from None
-    learner = Learner(env, agent, train)
     run_cfg = {"env": env_name, "physics": args.physics, "preset": args.preset}
     config_json = json.dumps(
         {**json.loads(to_json(agent, train)), "Run": run_cfg}, indent=2, sort_keys=True

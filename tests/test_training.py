@@ -1,0 +1,94 @@
+"""End-to-end: the options chain learns the toy task; a stopped and resumed run is the same run;
+bad input is refused with a clear message before anything compiles."""
+
+import jax
+import numpy as np
+import pytest
+
+from envs.switches import Switches
+from experiments.common import Args, build
+from seqsoac_jax import checkpoint
+from seqsoac_jax.config import AgentConfig, TrainConfig, to_json
+from seqsoac_jax.evaluation import option_use
+from seqsoac_jax.presets import switches_fast
+from seqsoac_jax.train import Learner
+
+
+def test_options_chain_learns_switches_in_chain_order():
+    """≥ 90% of the maximum composite potential (3) in evaluation, options on their own subtask
+    most of the time, on at least 2 of 3 seeds (vmapped in one program)."""
+    learner = Learner(Switches(), switches_fast(), TrainConfig(num_envs=32, chunk_steps=100))
+    ts = jax.jit(jax.vmap(learner.init))(jax.random.split(jax.random.PRNGKey(0), 3))
+    chunk = jax.jit(jax.vmap(learner.chunk))
+    for _ in range(35):
+        ts, _ = chunk(ts)
+    ev = jax.jit(jax.vmap(lambda p, t: learner.evaluate(p, t, jax.random.PRNGKey(9), 16)))
+    traj = jax.device_get(ev(ts.params, ts.target_critic))
+    max_pot = traj["max_potential"].mean(1)
+    on_task = np.array(
+        [
+            option_use(learner.env.task, traj["option"][i], traj["stage_values"][i])[
+                "on_task"
+            ].mean()
+            for i in range(3)
+        ]
+    )
+    print("eval max potential per seed", max_pot, "on-task share", on_task)
+    assert np.sum((max_pot >= 0.9 * 3.0) & (on_task >= 0.6)) >= 2
+
+
+SMALL = AgentConfig(
+    actor_hidden=(16,),
+    critic_hidden=(16,),
+    termination_hidden=(8,),
+    batch_size=8,
+    buffer_size=128,
+    learning_starts=8,
+)
+
+
+def test_resume_gives_the_same_run(tmp_path):
+    learner = Learner(Switches(), SMALL, TrainConfig(num_envs=4, chunk_steps=4, num_seeds=2))
+    init = jax.jit(jax.vmap(learner.init))
+    chunk = jax.jit(jax.vmap(learner.chunk))
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    cfg = to_json(learner.agent, learner.train_cfg)
+
+    straight = init(keys)
+    for _ in range(4):
+        straight, m_straight = chunk(straight)
+
+    stopped = init(keys)
+    for _ in range(2):
+        stopped, _ = chunk(stopped)
+    path = checkpoint.save(str(tmp_path), 2, stopped, cfg)
+    del stopped
+    resumed, at = checkpoint.load(checkpoint.latest(str(tmp_path)), init(keys), cfg)
+    assert at == 2 and path.endswith("ckpt_00000002")
+    for _ in range(2):
+        resumed, m_resumed = chunk(resumed)
+
+    for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(resumed), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for k in m_straight:
+        np.testing.assert_array_equal(np.asarray(m_straight[k]), np.asarray(m_resumed[k]))
+
+    other = to_json(SMALL.__class__(**{**SMALL.__dict__, "batch_size": 16}), learner.train_cfg)
+    with pytest.raises(ValueError, match=r"AgentConfig\.batch_size"):
+        checkpoint.load(path, init(keys), other)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (Args(agent="ppo"), "unknown agent 'ppo'"),
+        (Args(num_envs=0), "num_envs must be positive"),
+        (Args(override=("batch_size=500000",)), "larger than the buffer"),
+        (Args(preset="nope"), "no preset 'nope'"),
+        (Args(override=("batch_sise=5",)), "batch_sise"),
+        (Args(override=("alpha=(1.0, 2.0)",), agent="options-chain"), "alpha has 2 entries"),
+    ],
+)
+def test_bad_input_is_one_clear_error(args, message):
+    with pytest.raises(SystemExit, match=message):
+        build("switches", lambda a: Switches(), args)
