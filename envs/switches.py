@@ -202,3 +202,34 @@ class Switches(Env):
         return state.replace(
             data=s_next, obs=self._observe(s_next), reward=reward, metrics=metrics, info=info
         )
+
+
+def render(data, size: int = 256, arena: float = 0.7) -> list:
+    """Frames [H, W, 3] of a trajectory of `Switches` data (leading time axis), drawn with PIL."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    data = {k: np.asarray(v) for k, v in data.items()}
+
+    def px(p):
+        return ((p[0] + arena) / (2 * arena) * size, (arena - p[1]) / (2 * arena) * size)
+
+    def disc(draw, p, r, color):
+        x, y = px(p)
+        draw.ellipse([x - r, y - r, x + r, y + r], fill=color)
+
+    frames = []
+    for t in range(len(data["position"])):
+        img = Image.new("RGB", (size, size), (245, 245, 245))
+        draw = ImageDraw.Draw(img)
+        for i in (1, 2):
+            color = (40, 170, 60) if data[f"on_{i}"][t] > 0.5 else (200, 50, 50)
+            disc(draw, data[f"switch_{i}"][t], 9, color)
+            x, y = px(data[f"switch_{i}"][t])
+            draw.text((x - 3, y - 6), str(i), fill=(255, 255, 255))
+        fx, fy = px(data["flag"][t])
+        draw.polygon([(fx, fy - 12), (fx + 12, fy - 7), (fx, fy - 2)], fill=(30, 90, 200))
+        draw.line([(fx, fy - 12), (fx, fy + 6)], fill=(0, 0, 0), width=2)
+        disc(draw, data["position"][t], 6, (20, 20, 20))
+        frames.append(np.asarray(img))
+    return frames

@@ -179,7 +179,9 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
 
     logger = Logger(run_dir, args.tensorboard)
     steps_per_chunk = cfg.num_envs * cfg.chunk_steps
-    bar = tqdm(total=cfg.num_chunks, initial=start, unit="chunk", dynamic_ncols=True)
+    bar = tqdm(
+        total=cfg.num_chunks, initial=start, unit="chunk", dynamic_ncols=True, mininterval=2.0
+    )
     done_chunk = start
     train_s = 0.0
     try:
@@ -221,14 +223,27 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
         f"(+ {compile_s:.1f} s compile)"
     )
 
-    summary = evaluate_run(learner, ts, cfg.eval_episodes, jax.random.PRNGKey(cfg.seed + 1))
-    with open(os.path.join(run_dir, "eval.json"), "w") as f:
-        json.dump(summary, f, indent=2)
+    summary, traj = evaluate_run(learner, ts, cfg.eval_episodes, jax.random.PRNGKey(cfg.seed + 1))
+    save_evaluation(run_dir, summary, traj, learner.spec.names)
     print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
     return run_dir
 
 
-def evaluate_run(learner: Learner, ts, num_episodes: int, key) -> dict:
+def save_evaluation(run_dir: str, summary: dict, traj: dict, option_names) -> None:
+    """eval.json (the summary) and eval.npz (the trajectories [S, T, E, ...] for the figures)."""
+    with open(os.path.join(run_dir, "eval.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    np.savez_compressed(
+        os.path.join(run_dir, "eval.npz"),
+        option=traj["option"],
+        task_potential=traj["task_potential"],
+        stage_values=traj["stage_values"],
+        reward=traj["reward"],
+        option_names=np.array(option_names),
+    )
+
+
+def evaluate_run(learner: Learner, ts, num_episodes: int, key) -> tuple[dict, dict]:
     """Deterministic evaluation of every seed: max potential, return, option use."""
     ev = jax.jit(
         jax.vmap(lambda p, t, k: learner.evaluate(p, t, k, num_episodes), in_axes=(0, 0, None))
@@ -247,4 +262,4 @@ def evaluate_run(learner: Learner, ts, num_episodes: int, key) -> dict:
         "eval/partition_score": float(np.mean([u["partitioned"].mean() for u in per_seed_use])),
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
-    }
+    }, traj

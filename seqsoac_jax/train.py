@@ -381,13 +381,16 @@ class Learner:
 
     # --- evaluation -----------------------------------------------------------------------------
 
-    def evaluate(self, params, target_critic, key, num_episodes: int, deterministic=True):
+    def evaluate(
+        self, params, target_critic, key, num_episodes: int, deterministic=True, record=False
+    ):
         """Whole episodes; `deterministic` takes the actors' mean actions and the argmax of π_Ω.
 
         Terminations stay Bernoulli samples of β (the entropy term of Eq. 3.8 keeps β away from
         0 and 1 wherever the option values agree, so a β > 0.5 threshold would freeze the chain
         there). Returns per-step `task_potential` (of s'), `option` and `stage_values` (of the state
         it acted in), `reward` [T, E, ...], and the per-episode `max_potential`, `return` [E].
+        With `record`, also `data`: the env data of episode 0 after each step, [T, ...].
         """
         benv = BatchedEnv(self.env, num_episodes)
         k_reset, k_first, k_run = jax.random.split(key, 3)
@@ -428,6 +431,8 @@ class Learner:
                 "stage_values": sv,
                 "reward": r,
             }
+            if record:
+                out["data"] = jax.tree.map(lambda x: x[0], nxt.data)
             return (nxt, new_option), out
 
         steps = jax.random.split(k_run, self.env.episode_length)

@@ -1,0 +1,63 @@
+"""One JSON line per measured figure in benchmarks/results.jsonl, with device, date and commit."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import os
+import platform
+import subprocess
+
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results.jsonl")
+
+
+def device_name() -> str:
+    """The GPU's name from the driver, or the CPU model and core count."""
+    import jax
+
+    dev = jax.devices()[0]
+    if dev.platform != "cpu":
+        return dev.device_kind
+    model = platform.processor() or "CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores"
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=os.path.dirname(RESULTS),
+        )
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return os.environ.get("SEQSOAC_COMMIT", "unknown")
+
+
+def append_result(benchmark, env, config, num_envs, value, unit, device, extra=None, path=None):
+    row = {
+        "benchmark": benchmark,
+        "env": env,
+        "config": config,
+        "num_envs": int(num_envs),
+        "value": float(value),
+        "unit": unit,
+        "device": device,
+        "date": datetime.date.today().isoformat(),
+        "commit": git_commit(),
+    }
+    if extra:
+        row.update(extra)
+    with open(path or os.environ.get("SEQSOAC_RESULTS", RESULTS), "a") as f:
+        f.write(json.dumps(row) + "\n")
+    return row

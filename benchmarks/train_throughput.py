@@ -1,0 +1,151 @@
+"""Training throughput: env steps/s and gradient steps/s of the learner against num_envs.
+
+    python -m benchmarks.train_throughput --env bring_ball --num-envs 1024 4096 \
+        --agents options-chain option-critic sac brax-sac
+
+For each agent and num_envs, one jitted chunk is compiled (timed apart), run once to warm up, then
+timed over `--chunks` chunks; one gradient step per option per vectorised step at `--batch-size`
+(the issue's setting). `brax-sac` trains Brax's own SAC on the same env through its adapter with
+the same num_envs, batch and update ratio, timed from Brax's reported training steps/s. Every
+figure is printed and appended as one JSON line to `benchmarks/results.jsonl`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import jax
+import numpy as np
+
+from benchmarks.record import append_result, device_name
+from seqsoac_jax.config import TrainConfig
+from seqsoac_jax.presets import preset
+from seqsoac_jax.train import Learner
+
+
+def make_env(name: str, physics: str, model_dir: str | None):
+    import envs
+
+    if name == "switches":
+        return envs.make("switches")
+    kwargs = {"physics": physics}
+    if model_dir:
+        kwargs["model_dir"] = model_dir
+    return envs.make(name, **kwargs)
+
+
+def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks, preset_name):
+    agent = preset(
+        env_name,
+        preset_name,
+        agent_name,
+        batch_size=batch,
+        buffer_size=max(batch, 4 * num_envs * chunk_steps, 100_000),
+        learning_starts=0,
+        updates_per_step=1,
+    )
+    learner = Learner(env, agent, TrainConfig(num_envs=num_envs, chunk_steps=chunk_steps))
+    t0 = time.time()
+    ts = jax.jit(learner.init)(jax.random.PRNGKey(0))
+    compiled = jax.jit(learner.chunk).lower(ts).compile()
+    compile_s = time.time() - t0
+    ts, m = compiled(ts)  # warm-up (fills the buffers so every option updates)
+    jax.block_until_ready(ts)
+    t = time.time()
+    for _ in range(chunks):
+        ts, m = compiled(ts)
+    jax.block_until_ready(ts)
+    dt = time.time() - t
+    steps = chunks * chunk_steps
+    return {
+        "env_steps_per_s": steps * num_envs / dt,
+        "grad_steps_per_s": steps / dt,
+        "compile_s": compile_s,
+        "updated_options": float(np.asarray(m["train/updates"])) / chunk_steps,
+    }
+
+
+def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
+    from brax.training.agents.sac import train as brax_sac
+
+    from envs.bring_ball.brax_adapter import BraxAdapter
+
+    adapter = BraxAdapter(env)
+    sps = []
+
+    def progress(step, metrics):
+        if "training/sps" in metrics:
+            sps.append(float(metrics["training/sps"]))
+
+    total = chunks * chunk_steps * num_envs
+    brax_sac.train(
+        environment=adapter,
+        num_timesteps=total * 2,
+        episode_length=env.episode_length,
+        num_envs=num_envs,
+        batch_size=batch,
+        grad_updates_per_step=1,
+        min_replay_size=batch * 2,
+        max_replay_size=max(100_000, 4 * num_envs * chunk_steps),
+        num_evals=3,
+        progress_fn=progress,
+        action_repeat=1,
+        normalize_observations=False,
+    )
+    return {"env_steps_per_s": max(sps) if sps else float("nan"), "grad_steps_per_s": float("nan")}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--env", default="switches")
+    p.add_argument("--physics", default="fast")
+    p.add_argument("--model-dir", default=os.environ.get("SEQSOAC_MODEL_DIR"))
+    p.add_argument("--num-envs", type=int, nargs="+", default=[256, 1024, 4096])
+    p.add_argument("--agents", nargs="+", default=["options-chain", "option-critic", "sac"])
+    p.add_argument("--batch-size", type=int, default=4096)
+    p.add_argument("--chunk-steps", type=int, default=50)
+    p.add_argument("--chunks", type=int, default=4)
+    p.add_argument("--preset", default="thesis")
+    p.add_argument("--no-record", action="store_true")
+    a = p.parse_args()
+
+    env = make_env(a.env, a.physics, a.model_dir)
+    device = device_name()
+    print(f"device: {device}")
+    print(
+        f"{'agent':>14} {'num_envs':>9} {'env steps/s':>13} {'grad steps/s':>13} {'compile s':>10}"
+    )
+    for agent in a.agents:
+        for n in a.num_envs:
+            if agent == "brax-sac":
+                r = time_brax_sac(env, n, a.batch_size, a.chunk_steps, a.chunks)
+            else:
+                preset_name = a.preset if a.env != "switches" else "fast"
+                r = time_learner(
+                    env, a.env, agent, n, a.batch_size, a.chunk_steps, a.chunks, preset_name
+                )
+            print(
+                f"{agent:>14} {n:>9} {r['env_steps_per_s']:>13,.0f} "
+                f"{r['grad_steps_per_s']:>13,.1f} {r.get('compile_s', float('nan')):>10.1f}"
+            )
+            if not a.no_record:
+                append_result(
+                    "train_throughput",
+                    a.env,
+                    agent,
+                    n,
+                    r["env_steps_per_s"],
+                    "env_steps_per_s",
+                    device,
+                    extra={
+                        "physics": a.physics,
+                        "batch_size": a.batch_size,
+                        "grad_steps_per_s": r["grad_steps_per_s"],
+                    },
+                )
+
+
+if __name__ == "__main__":
+    main()

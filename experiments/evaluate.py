@@ -1,0 +1,100 @@
+"""Evaluate a run's latest checkpoint: `python -m experiments.evaluate RUN [--video]`.
+
+Rebuilds the env and learner from the run's `config.json`, restores the last checkpoint, runs
+deterministic evaluation episodes (mean actions, greedy π_Ω, Bernoulli terminations) for every
+seed, and writes `eval.json` / `eval.npz` (max task potential, return, partition score, option
+use) and, with `--video`, an option-annotated video of seed 0's first episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+import jax
+import numpy as np
+
+from seqsoac_jax import checkpoint
+from seqsoac_jax.config import AgentConfig, TrainConfig
+
+
+def _tuples(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def make_env(env_name: str, physics: str):
+    import envs
+
+    if env_name == "switches":
+        from envs.switches import Switches
+
+        return Switches()
+    return envs.make(env_name, physics=physics)
+
+
+def render_frames(env_name: str, env, data) -> list:
+    if env_name == "switches":
+        from envs.switches import render
+
+        return render(data)
+    from importlib import import_module
+
+    return import_module(f"envs.{env_name}").render(env, data)
+
+
+def main(argv=None):
+    from experiments.common import evaluate_run, save_evaluation
+    from seqsoac_jax.train import Learner
+
+    p = argparse.ArgumentParser(description="Evaluate a run's latest checkpoint.")
+    p.add_argument("run")
+    p.add_argument("--episodes", type=int, default=None, help="default: the run's eval_episodes")
+    p.add_argument("--video", action="store_true", help="write an option-annotated video")
+    p.add_argument("--seed", type=int, default=1234)
+    a = p.parse_args(argv)
+
+    config_path = os.path.join(a.run, "config.json")
+    if not os.path.exists(config_path):
+        raise SystemExit(f"error: {a.run!r} is not a run folder (no config.json)")
+    ckpt = checkpoint.latest(a.run)
+    if ckpt is None:
+        raise SystemExit(f"error: no checkpoint in {a.run!r}")
+    with open(config_path) as f:
+        config_json = f.read()
+    config = json.loads(config_json)
+    run = config["Run"]
+    agent = AgentConfig(**_tuples(config["AgentConfig"]))
+    train = TrainConfig(**config["TrainConfig"])
+    env = make_env(run["env"], run["physics"])
+    learner = Learner(env, agent, train)
+    like = jax.vmap(learner.init)(jax.random.split(jax.random.PRNGKey(0), train.num_seeds))
+    ts, chunk = checkpoint.load(ckpt, like, config_json)
+    episodes = a.episodes or train.eval_episodes
+    summary, traj = evaluate_run(learner, ts, episodes, jax.random.PRNGKey(a.seed))
+    summary["checkpoint_chunk"] = chunk
+    save_evaluation(a.run, summary, traj, learner.spec.names)
+    print(json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}, indent=2))
+
+    if a.video:
+        from experiments import video
+
+        params = jax.tree.map(lambda x: x[0], ts.params)
+        target = jax.tree.map(lambda x: x[0], ts.target_critic)
+        one = jax.jit(lambda k: learner.evaluate(params, target, k, 1, record=True))(
+            jax.random.PRNGKey(a.seed)
+        )
+        one = jax.device_get(one)
+        t = env.episode_length - 1  # the last step's data already belongs to the next episode
+        data = jax.tree.map(lambda x: np.asarray(x[:t]), one["data"])
+        frames = render_frames(run["env"], env, data)
+        frames = video.annotate(
+            frames, one["option"][:t, 0], one["task_potential"][:t, 0], learner.spec.names
+        )
+        path = video.write(frames, os.path.join(a.run, "eval_episode"), fps=25)
+        print(f"video: {path}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,171 @@
+"""The thesis's figures from one or more run folders, as PNG with their data as CSV.
+
+    python -m experiments.plot runs/bring_ball__options-chain__0__* runs/bring_ball__sac__0__* \
+        --out figures/bring_ball
+
+- max composite task potential over training, mean ± std over seeds, one line per agent
+  (Figs. 4.2, 4.7): `max_task_potential.png/.csv`;
+- return over training of the options agents (Figs. 4.3, 4.8): `episode_return.png/.csv`;
+- option in use and composite task potential over a test episode (Figs. 4.4, 4.9):
+  `option_use_<agent>.png/.csv`, from the run's `eval.npz`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+from collections import defaultdict
+
+import numpy as np
+
+
+def load_run(run_dir: str) -> dict:
+    with open(os.path.join(run_dir, "config.json")) as f:
+        config = json.load(f)
+    rows = []
+    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+        rows = [json.loads(line) for line in f if line.strip()]
+    evaluation = None
+    if os.path.exists(os.path.join(run_dir, "eval.npz")):
+        evaluation = dict(np.load(os.path.join(run_dir, "eval.npz")))
+    return {
+        "dir": run_dir,
+        "agent": config["AgentConfig"]["execution"],
+        "env": config.get("Run", {}).get("env", "?"),
+        "rows": rows,
+        "eval": evaluation,
+    }
+
+
+def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """agent -> (env steps [T], values [seeds, T]) from the per-seed lists of `key`."""
+    by_agent = defaultdict(list)
+    for run in runs:
+        steps = np.array([r["env_steps"] for r in run["rows"]], np.float64)
+        vals = np.array([r.get(key + "/per_seed", [np.nan]) for r in run["rows"]], np.float64)
+        by_agent[run["agent"]].append((steps, vals.T))
+    out = {}
+    for agent, parts in by_agent.items():
+        t = min(len(p[0]) for p in parts)
+        out[agent] = (parts[0][0][:t], np.concatenate([p[1][:, :t] for p in parts], axis=0))
+    return out
+
+
+def smooth(y: np.ndarray, k: int) -> np.ndarray:
+    """Running mean over the last k finite points along the last axis (NaNs skipped)."""
+    if k <= 1:
+        return y
+    out = np.full_like(y, np.nan)
+    for i in range(y.shape[-1]):
+        win = y[..., max(0, i - k + 1) : i + 1]
+        with np.errstate(all="ignore"):
+            out[..., i] = np.nanmean(win, axis=-1)
+    return out
+
+
+def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=None):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
+    with open(path + ".csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["agent", "env_steps", "mean", "std", "seeds"])
+        for agent, (steps, vals) in sorted(data.items()):
+            vals = smooth(vals, smoothing)
+            with np.errstate(all="ignore"):
+                mean, std = np.nanmean(vals, 0), np.nanstd(vals, 0)
+            ax.plot(steps, mean, label=agent)
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+            for s, m, d in zip(steps, mean, std, strict=True):
+                w.writerow([agent, int(s), f"{m:.6g}", f"{d:.6g}", vals.shape[0]])
+    if hline is not None:
+        ax.axhline(hline, color="gray", ls="--", lw=0.8, label="upper bound")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path + ".png")
+    plt.close(fig)
+
+
+def plot_option_use(run: dict, path: str, seed: int = 0, episode: int = 0):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ev = run["eval"]
+    option = ev["option"][seed, :, episode]
+    potential = ev["task_potential"][seed, :, episode]
+    names = [str(n) for n in ev["option_names"]]
+    t = np.arange(len(option))
+    with open(path + ".csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "option", "option_name", "task_potential"])
+        for i in t:
+            w.writerow([int(i), int(option[i]), names[int(option[i])], f"{potential[i]:.6g}"])
+    fig, ax = plt.subplots(figsize=(7, 3.5), dpi=100)
+    ax.step(t, option, where="post", color="tab:blue")
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel("step")
+    ax.set_ylabel("option in use", color="tab:blue")
+    ax2 = ax.twinx()
+    ax2.plot(t, potential, color="tab:red")
+    ax2.set_ylabel("composite task potential", color="tab:red")
+    ax.set_title(f"{run['env']} / {run['agent']}: option use over a test episode")
+    fig.tight_layout()
+    fig.savefig(path + ".png")
+    plt.close(fig)
+
+
+UPPER_BOUND = {"bring_ball": 125.0, "door": 125.0, "switches": 3.0}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="The thesis's figures from run folders.")
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--out", default=None, help="output folder (default: <first run>/figures)")
+    p.add_argument("--smoothing", type=int, default=5, help="running-mean window in chunks")
+    a = p.parse_args(argv)
+    missing = [r for r in a.runs if not os.path.exists(os.path.join(r, "metrics.jsonl"))]
+    if missing:
+        raise SystemExit(f"error: not run folders (no metrics.jsonl): {missing}")
+    runs = [load_run(r) for r in a.runs]
+    out = a.out or os.path.join(a.runs[0], "figures")
+    os.makedirs(out, exist_ok=True)
+    env = runs[0]["env"]
+    plot_curves(
+        curves(runs, "train/max_task_potential"),
+        "max composite task potential per episode",
+        f"{env}: max task potential (mean ± std over seeds)",
+        os.path.join(out, "max_task_potential"),
+        a.smoothing,
+        hline=UPPER_BOUND.get(env),
+    )
+    options_runs = [r for r in runs if r["agent"] != "sac"]
+    if options_runs:
+        plot_curves(
+            curves(options_runs, "train/episode_return"),
+            "episode return (Def. 7)",
+            f"{env}: return of the options agents",
+            os.path.join(out, "episode_return"),
+            a.smoothing,
+        )
+    seen = set()
+    for run in runs:
+        if run["eval"] is not None and run["agent"] not in seen:
+            seen.add(run["agent"])
+            plot_option_use(run, os.path.join(out, f"option_use_{run['agent']}"))
+    print(f"figures in {out}: {sorted(os.listdir(out))}")
+    return out
+
+
+if __name__ == "__main__":
+    main()

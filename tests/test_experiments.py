@@ -1,0 +1,63 @@
+"""The experiment commands end to end on the toy task: train, resume, evaluate with video, plot."""
+
+import json
+import os
+import sys
+
+import pytest
+
+from envs.switches import Switches
+from experiments import evaluate, plot
+from experiments.common import Args, main
+
+
+def run_main(argv, monkeypatch, defaults=None):
+    monkeypatch.setattr(sys, "argv", ["experiments.switches", *argv])
+    return main("switches", lambda a: Switches(), defaults or Args())
+
+
+def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
+    common = [
+        "--num-envs",
+        "4",
+        "--chunk-steps",
+        "20",
+        "--out",
+        str(tmp_path),
+        "--seeds",
+        "2",
+        "--checkpoint-every",
+        "1",
+        "--eval-episodes",
+        "2",
+        "--override",
+        "batch_size=8",
+        "buffer_size=256",
+        "learning_starts=8",
+        "actor_hidden=(16,)",
+        "critic_hidden=(16,)",
+        "termination_hidden=(8,)",
+    ]
+    run = run_main([*common, "--total-steps", "160"], monkeypatch)
+    files = set(os.listdir(run))
+    assert {"config.json", "metrics.jsonl", "eval.json", "eval.npz", "checkpoints", "tb"} <= files
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert len(rows) == 2 and rows[-1]["env_steps"] == 160
+    assert len(rows[-1]["train/max_task_potential/per_seed"]) == 2
+
+    # Resume with a longer horizon: refused (another config) ...
+    with pytest.raises(SystemExit, match="another config"):
+        run_main([*common, "--total-steps", "320", "--resume", run], monkeypatch)
+
+    summary = evaluate.main([run, "--video", "--episodes", "2"])
+    assert 0.0 <= summary["eval/partition_score"] <= 1.0
+    assert any(f.startswith("eval_episode.") for f in os.listdir(run))
+
+    out = plot.main([run, "--out", str(tmp_path / "figs")])
+    figs = set(os.listdir(out))
+    assert {
+        "max_task_potential.png",
+        "max_task_potential.csv",
+        "episode_return.png",
+        "option_use_options-chain.png",
+    } <= figs
