@@ -193,8 +193,11 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
             train_s += dt
             done_chunk = c + 1
             m = seed_means(metrics)
-            if not np.all(np.isfinite(np.asarray(jax.tree.leaves(ts.params)[0]))):
-                raise FloatingPointError(f"non-finite parameters after chunk {done_chunk}")
+            if not np.all(metrics["health/finite"]):
+                bad = np.flatnonzero(~np.asarray(metrics["health/finite"]).reshape(-1)).tolist()
+                raise FloatingPointError(
+                    f"NaN/inf in parameters or observations after chunk {done_chunk} (seeds {bad})"
+                )
             m["perf/env_steps_per_s"] = steps_per_chunk * cfg.num_seeds / dt
             m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
             m["perf/compile_s"] = compile_s

@@ -365,7 +365,10 @@ class Learner:
         """`chunk_steps` vectorised steps under one scan; returns (state, chunk metrics)."""
         self.trace_count += 1
         ts, stats = jax.lax.scan(self.step, ts, None, length=self.train_cfg.chunk_steps)
-        return ts, summarize(jax.tree.map(lambda x: x.sum(0), stats), self.spec.names)
+        metrics = summarize(jax.tree.map(lambda x: x.sum(0), stats), self.spec.names)
+        leaves = [*jax.tree.leaves(ts.params), ts.env_state.obs]
+        metrics["health/finite"] = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
+        return ts, metrics
 
     def train(self, key: jax.Array, progress: Callable | None = None):
         """Pure end-to-end training: init + every chunk under one scan; metrics stacked [C, ...]."""

@@ -240,9 +240,14 @@ def test_whole_run_is_one_compiled_program(env):
         ts, metrics = chunk(ts)
     assert lr.trace_count == 1
     assert int(ts.env_steps) == 12
+    assert bool(metrics["health/finite"])
     assert all(
         np.all(np.isfinite(np.asarray(v))) or k.startswith("train/") for k, v in metrics.items()
     )
+    # A NaN in any parameter is reported by the same program (no retrace).
+    poisoned = jax.tree.map(lambda x: x.at[(0,) * x.ndim].set(jnp.nan), ts.params)
+    _, metrics = chunk(ts.replace(params=poisoned))
+    assert not bool(metrics["health/finite"]) and lr.trace_count == 1
 
 
 def test_progress_and_groups(env):
