@@ -29,7 +29,7 @@ def make_env(name: str, physics: str, model_dir: str | None):
     import envs
 
     if name == "switches":
-        return envs.make("switches")
+        return envs.make("switches")  # no physics options
     kwargs = {"physics": physics}
     if model_dir:
         kwargs["model_dir"] = model_dir
