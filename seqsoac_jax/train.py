@@ -28,6 +28,17 @@ from seqsoac_jax.options import AgentSpec, chain_next, first_option, next_option
 from seqsoac_jax.tasks import count_and_bonus, option_reward_from_subtask_rewards
 
 ROLES = ("actor", "critic", "termination")
+SHARD_AXIS = "shards"
+ROLLOUT_STATS = (
+    "episodes",
+    "max_potential_sum",
+    "return_sum",
+    "bonus_sum",
+    "option_steps",
+    "option_starts",
+    "beta_sum",
+    "reward_sum",
+)
 
 
 @struct.dataclass
@@ -58,11 +69,21 @@ def _where(mask, new, old):
 class Learner:
     """Closes over the env, its option arrays and the config; its methods are pure."""
 
-    def __init__(self, env: Env, agent: AgentConfig, train: TrainConfig):
+    def __init__(self, env: Env, agent: AgentConfig, train: TrainConfig, num_shards: int = 1):
+        """`num_shards` > 1 splits the envs, replay and rollout RNG into data-parallel shards that
+        run under the collective axis `SHARD_AXIS` (see `seqsoac_jax.distributed`): gradients are
+        averaged, count increments summed, and the parameters stay identical on every shard."""
         check_compatible(agent, train)
+        if num_shards < 1 or train.num_envs % num_shards:
+            raise ValueError(
+                f"num_envs {train.num_envs} does not split into {num_shards} equal shards"
+            )
         self.env, self.agent, self.train_cfg = env, agent, train
+        self.num_shards = num_shards
+        self.axis = SHARD_AXIS if num_shards > 1 else None
+        self.local_envs = train.num_envs // num_shards
         self.spec = AgentSpec.from_env(env, agent.execution)
-        self.benv = BatchedEnv(env, train.num_envs)
+        self.benv = BatchedEnv(env, self.local_envs)
         n = self.spec.num_options
         self.num_options = n
         self.nets = Networks(
@@ -97,8 +118,10 @@ class Learner:
 
     # --- init -----------------------------------------------------------------------------------
 
-    def init(self, key: jax.Array) -> TrainState:
+    def init(self, key: jax.Array, shard: jax.Array | int = 0) -> TrainState:
+        """A fresh state; every shard of one seed shares the parameters, not the envs or RNG."""
         k_net, k_env, k_opt, k_run = jax.random.split(key, 4)
+        k_env, k_opt, k_run = (jax.random.fold_in(k, shard) for k in (k_env, k_opt, k_run))
         params = self.nets.init(k_net, self.num_options)
         opt_state = {r: jax.vmap(self.tx.init)(params[r]) for r in ROLES}
         env_state = self.benv.reset(k_env)
@@ -115,7 +138,7 @@ class Learner:
         }
         values = self.all_option_values(params, params["critic"], env_state, k_opt)
         option = first_option(self.spec, values, k_opt, self.agent.option_temperature)
-        e = self.train_cfg.num_envs
+        e = self.local_envs
         return TrainState(
             params=params,
             target_critic=params["critic"],
@@ -133,6 +156,9 @@ class Learner:
         )
 
     # --- acting ---------------------------------------------------------------------------------
+
+    def _psum(self, x):
+        return jax.lax.psum(x, self.axis) if self.axis else x
 
     def option_value(self, actor_k, critic_k, k, obs, stage_values, key, deterministic=False):
         """(Q(s, k) estimate [B], action [B, A], log π [B]) for option k on a batch of states."""
@@ -193,7 +219,9 @@ class Learner:
         counts, bonus = ts.counts, jnp.zeros_like(task_reward)
         if self.spec.bonus_option is not None:
             visit = option == self.spec.bonus_option
-            counts, bonus = count_and_bonus(counts, nxt.info["count_cell"], self.count_xi, visit)
+            counts, bonus = count_and_bonus(
+                counts, nxt.info["count_cell"], self.count_xi, visit, reduce=self._psum
+            )
         reward = task_reward + bonus
 
         beta = self.termination_probs(ts.params, option, s2)
@@ -311,12 +339,16 @@ class Learner:
         k_sample, k_loss = jax.random.split(key)
         batch = replay.sample(ts.replay, k_sample, cfg.batch_size)  # [N, B, ...]
         ready = ts.replay.size >= max(cfg.batch_size, cfg.learning_starts)
+        if self.axis:  # every shard updates, or none: the parameters stay replicated
+            ready = jax.lax.pmin(ready.astype(jnp.int32), self.axis) > 0
         params_all, targets_all = ts.params, ts.target_critic
 
         def one(omega, own, opt_own, target_own, batch_o, key_o, ready_o):
             grads, aux = jax.grad(self.option_loss, has_aux=True)(
                 own, omega, target_own, params_all, targets_all, batch_o, key_o
             )
+            if self.axis:
+                grads, aux = jax.lax.pmean((grads, aux), self.axis)
             new_own, new_opt = {}, {}
             for r in ROLES:
                 upd, new_opt[r] = self.tx.update(grads[r], opt_own[r])
@@ -365,9 +397,15 @@ class Learner:
         """`chunk_steps` vectorised steps under one scan; returns (state, chunk metrics)."""
         self.trace_count += 1
         ts, stats = jax.lax.scan(self.step, ts, None, length=self.train_cfg.chunk_steps)
-        metrics = summarize(jax.tree.map(lambda x: x.sum(0), stats), self.spec.names)
+        sums = jax.tree.map(lambda x: x.sum(0), stats)
+        if self.axis:  # rollout statistics add up over shards; losses are already shard means
+            sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS}, self.axis))
+        metrics = summarize(sums, self.spec.names)
         leaves = [*jax.tree.leaves(ts.params), ts.env_state.obs]
-        metrics["health/finite"] = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
+        finite = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
+        if self.axis:
+            finite = jax.lax.pmin(finite.astype(jnp.int32), self.axis) > 0
+        metrics["health/finite"] = finite
         return ts, metrics
 
     def train(self, key: jax.Array, progress: Callable | None = None):

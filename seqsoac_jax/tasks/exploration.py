@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -113,17 +113,23 @@ class FeatureBins:
 
 
 def count_and_bonus(
-    counts: jax.Array, cells: jax.Array, xi: float, mask: jax.Array | None = None
+    counts: jax.Array,
+    cells: jax.Array,
+    xi: float,
+    mask: jax.Array | None = None,
+    reduce: Callable[[jax.Array], jax.Array] | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Add a batch of visits to `counts` and return (new counts, ξ / sqrt(N) of each visit).
 
     `cells` has any batch shape; `mask` (same shape, optional) selects the visits that count, the
     others get a zero bonus. Repeated cells within the batch are each counted (scatter-add), and
-    every visit's bonus uses the count after the whole batch was added.
+    every visit's bonus uses the count after the whole batch was added. `reduce` (e.g. a `psum`
+    over data-parallel shards) combines the batch's count increments before they are added.
     """
     cells = jnp.asarray(cells, jnp.int32)
     weight = jnp.ones(cells.shape, counts.dtype) if mask is None else mask.astype(counts.dtype)
-    counts = counts.at[cells.reshape(-1)].add(weight.reshape(-1))
+    increment = jnp.zeros_like(counts).at[cells.reshape(-1)].add(weight.reshape(-1))
+    counts = counts + (increment if reduce is None else reduce(increment))
     n = counts[cells]
     bonus = jnp.where(weight > 0, xi / jnp.sqrt(jnp.maximum(n, 1).astype(jnp.float32)), 0.0)
     return counts, bonus

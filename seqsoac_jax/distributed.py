@@ -1,0 +1,59 @@
+"""Data-parallel training over devices with JAX's own sharding (`jax.shard_map`).
+
+A sharded run's `TrainState` has a leading shard axis [D, S, ...] (shards, then seeds): each
+shard holds its own envs (num_envs / D), its own slice of every option's replay and its own
+rollout RNG; the parameters, optimiser states, target critics and count table are identical on
+every shard. Inside `Learner` the collectives run over `SHARD_AXIS`: gradients and losses are
+averaged (`pmean`), count increments and rollout statistics summed (`psum`), and update readiness
+agreed (`pmin`), so the parameters never drift apart.
+
+The same function runs two ways:
+- `mesh=None`: the D shards are vmapped on one device under the axis name — the single-device
+  reference, same total envs, same numbers;
+- a mesh of D devices: `shard_map` puts one shard on each device; XLA turns the collectives into
+  NCCL all-reduces on GPUs (or the host platform's on `--xla_force_host_platform_device_count`).
+Multi-host runs call `jax.distributed.initialize()` first (see the README) and build the mesh
+from `jax.devices()`, which then spans every host's GPUs.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
+
+from seqsoac_jax.train import SHARD_AXIS, Learner
+
+
+def make_mesh(num_devices: int | None = None) -> Mesh:
+    """A 1-D mesh over the first `num_devices` devices (all by default) along `SHARD_AXIS`."""
+    devices = jax.devices()
+    n = len(devices) if num_devices is None else num_devices
+    if not 1 <= n <= len(devices):
+        raise ValueError(f"asked for {n} devices; {len(devices)} are visible: {devices}")
+    return Mesh(np.array(devices[:n]), (SHARD_AXIS,))
+
+
+def init(learner: Learner, keys: jax.Array) -> object:
+    """A [D, S, ...] state for seed keys [S]: shard d of seed s = `learner.init(keys[s], d)`."""
+    shards = np.arange(learner.num_shards)
+    per_shard = lambda d: jax.vmap(lambda k: learner.init(k, d))(keys)  # noqa: E731
+    return jax.vmap(per_shard)(shards)
+
+
+def chunk_fn(learner: Learner, mesh: Mesh | None = None):
+    """(state [D, S, ...]) -> (state, metrics [D, S, ...]): one chunk of every shard and seed."""
+    per_shard = jax.vmap(learner.chunk)  # over seeds
+    if mesh is None or learner.num_shards == 1:
+        return jax.jit(jax.vmap(per_shard, axis_name=SHARD_AXIS))
+    if mesh.devices.size != learner.num_shards:
+        raise ValueError(
+            f"the mesh has {mesh.devices.size} devices for {learner.num_shards} shards"
+        )
+
+    def local(ts):  # this device's block [1, S, ...]
+        ts, metrics = per_shard(jax.tree.map(lambda x: x[0], ts))
+        return jax.tree.map(lambda x: x[None], (ts, metrics))
+
+    spec = PartitionSpec(SHARD_AXIS)
+    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
