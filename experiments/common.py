@@ -22,7 +22,7 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from seqsoac_jax import checkpoint
+from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import EXECUTION_MODELS, TrainConfig, check_compatible, to_json
 from seqsoac_jax.evaluation import option_use
 from seqsoac_jax.presets import preset
@@ -56,6 +56,12 @@ class Args:
     override: tuple[str, ...] = ()
     """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
     tensorboard: bool = True
+    devices: int | None = None
+    """devices to shard the envs over (data parallel); default: every device"""
+    coordinator: str | None = None
+    """multi-host: host:port of process 0; with --num-processes and --process-id"""
+    num_processes: int = 1
+    process_id: int = 0
 
 
 def parse_overrides(items) -> dict:
@@ -87,10 +93,18 @@ def build(env_name: str, make_env: Callable, args: Args):
             eval_episodes=args.eval_episodes,
         )
         check_compatible(agent, train)
-        learner = Learner(env, agent, train)
+        devices = args.devices or jax.device_count()
+        if devices > jax.device_count():
+            raise ValueError(f"--devices {devices}: only {jax.device_count()} devices visible")
+        learner = Learner(env, agent, train, num_shards=devices)
     except (ValueError, TypeError) as e:
         raise SystemExit(f"error: {e}") from None
-    run_cfg = {"env": env_name, "physics": args.physics, "preset": args.preset}
+    run_cfg = {
+        "env": env_name,
+        "physics": args.physics,
+        "preset": args.preset,
+        "devices": learner.num_shards,
+    }
     config_json = json.dumps(
         {**json.loads(to_json(agent, train)), "Run": run_cfg}, indent=2, sort_keys=True
     )
@@ -136,6 +150,8 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
     from tqdm import tqdm
 
     args = tyro.cli(Args, default=defaults or Args())
+    if args.coordinator:  # before anything touches a device
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     _, learner, config_json = build(env_name, make_env, args)
     cfg = learner.train_cfg
 
@@ -163,8 +179,9 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
         f.write(config_json)
     print(f"run folder: {run_dir}")
 
-    init = jax.jit(jax.vmap(learner.init))
-    chunk_fn = jax.jit(jax.vmap(learner.chunk))
+    mesh = distributed.make_mesh(learner.num_shards) if learner.num_shards > 1 else None
+    init = distributed.init_fn(learner, mesh)
+    chunk_fn = distributed.chunk_fn(learner, mesh)  # state and metrics are [devices, seeds, ...]
     keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.num_seeds)
     t0 = time.time()
     ts = init(keys)
@@ -188,7 +205,7 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
         for c in range(start, cfg.num_chunks):
             t = time.time()
             ts, metrics = compiled(ts)
-            metrics = jax.device_get(metrics)
+            metrics = jax.device_get(jax.tree.map(lambda x: x[0], metrics))  # same on every shard
             dt = time.time() - t
             train_s += dt
             done_chunk = c + 1
@@ -226,7 +243,8 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
         f"(+ {compile_s:.1f} s compile)"
     )
 
-    summary, traj = evaluate_run(learner, ts, cfg.eval_episodes, jax.random.PRNGKey(cfg.seed + 1))
+    key = jax.random.PRNGKey(cfg.seed + 1)
+    summary, traj = evaluate_run(learner, ts, cfg.eval_episodes, key)
     save_evaluation(run_dir, summary, traj, learner.spec.names)
     print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
     return run_dir
@@ -247,7 +265,10 @@ def save_evaluation(run_dir: str, summary: dict, traj: dict, option_names) -> No
 
 
 def evaluate_run(learner: Learner, ts, num_episodes: int, key) -> tuple[dict, dict]:
-    """Deterministic evaluation of every seed: max potential, return, option use."""
+    """Deterministic evaluation of every seed: max potential, return, option use.
+
+    `ts` is a run state [devices, seeds, ...]; the parameters are the same on every device."""
+    ts = jax.tree.map(lambda x: x[0], ts)
     ev = jax.jit(
         jax.vmap(lambda p, t, k: learner.evaluate(p, t, k, num_episodes), in_axes=(0, 0, None))
     )

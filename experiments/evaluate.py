@@ -15,7 +15,7 @@ import os
 import jax
 import numpy as np
 
-from seqsoac_jax import checkpoint
+from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import AgentConfig, TrainConfig
 
 
@@ -67,8 +67,8 @@ def main(argv=None):
     agent = AgentConfig(**_tuples(config["AgentConfig"]))
     train = TrainConfig(**config["TrainConfig"])
     env = make_env(run["env"], run["physics"])
-    learner = Learner(env, agent, train)
-    like = jax.vmap(learner.init)(jax.random.split(jax.random.PRNGKey(0), train.num_seeds))
+    learner = Learner(env, agent, train, num_shards=run.get("devices", 1))
+    like = distributed.init(learner, jax.random.split(jax.random.PRNGKey(0), train.num_seeds))
     ts, chunk = checkpoint.load(ckpt, like, config_json)
     episodes = a.episodes or train.eval_episodes
     summary, traj = evaluate_run(learner, ts, episodes, jax.random.PRNGKey(a.seed))
@@ -79,8 +79,8 @@ def main(argv=None):
     if a.video:
         from experiments import video
 
-        params = jax.tree.map(lambda x: x[0], ts.params)
-        target = jax.tree.map(lambda x: x[0], ts.target_critic)
+        params = jax.tree.map(lambda x: x[0, 0], ts.params)  # device 0, seed 0
+        target = jax.tree.map(lambda x: x[0, 0], ts.target_critic)
         one = jax.jit(lambda k: learner.evaluate(params, target, k, 1, record=True))(
             jax.random.PRNGKey(a.seed)
         )

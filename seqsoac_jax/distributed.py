@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, PartitionSpec
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from seqsoac_jax.train import SHARD_AXIS, Learner
 
@@ -39,6 +39,14 @@ def init(learner: Learner, keys: jax.Array) -> object:
     shards = np.arange(learner.num_shards)
     per_shard = lambda d: jax.vmap(lambda k: learner.init(k, d))(keys)  # noqa: E731
     return jax.vmap(per_shard)(shards)
+
+
+def init_fn(learner: Learner, mesh: Mesh | None = None):
+    """Jitted `init` whose output is laid out on the mesh (shard d on device d) when given."""
+    f = lambda keys: init(learner, keys)  # noqa: E731
+    if mesh is None or learner.num_shards == 1:
+        return jax.jit(f)
+    return jax.jit(f, out_shardings=NamedSharding(mesh, PartitionSpec(SHARD_AXIS)))
 
 
 def chunk_fn(learner: Learner, mesh: Mesh | None = None):
