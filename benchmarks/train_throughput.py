@@ -70,9 +70,9 @@ def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks
 def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
     from brax.training.agents.sac import train as brax_sac
 
-    from envs.bring_ball.brax_adapter import BraxAdapter
+    from envs.bring_ball.brax_adapter import BraxEnv
 
-    adapter = BraxAdapter(env)
+    adapter = BraxEnv(env)
     sps = []
 
     def progress(step, metrics):

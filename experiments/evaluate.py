@@ -27,9 +27,7 @@ def make_env(env_name: str, physics: str):
     import envs
 
     if env_name == "switches":
-        from envs.switches import Switches
-
-        return Switches()
+        return envs.make("switches")  # no physics options
     return envs.make(env_name, physics=physics)
 
 
@@ -39,8 +37,10 @@ def render_frames(env_name: str, env, data) -> list:
 
         return render(data)
     from importlib import import_module
+    from types import SimpleNamespace
 
-    return import_module(f"envs.{env_name}").render(env, data)
+    render = import_module(f"envs.{env_name}.render").render
+    return render(env, SimpleNamespace(data=data))
 
 
 def main(argv=None):

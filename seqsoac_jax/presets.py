@@ -89,9 +89,23 @@ def switches_fast(execution: str = "options-chain") -> AgentConfig:
     )
 
 
+def fast_variant(factory):
+    """The thesis's networks and rates with a smaller buffer and an earlier start, so that short
+    runs (the CPU defaults of the commands) learn at all; not the thesis's own settings."""
+
+    def make(execution: str = "options-chain") -> AgentConfig:
+        return dataclasses.replace(
+            factory(execution), buffer_size=200_000, learning_starts=1_000, batch_size=256
+        )
+
+    return make
+
+
 PRESETS = {
     ("bring_ball", "thesis"): bring_ball_thesis,
     ("door", "thesis"): door_thesis,
+    ("bring_ball", "fast"): fast_variant(bring_ball_thesis),
+    ("door", "fast"): fast_variant(door_thesis),
     ("switches", "fast"): switches_fast,
     ("switches", "thesis"): switches_fast,  # the thesis has no numbers for its toy example
 }

@@ -1,0 +1,24 @@
+"""Train on robosuite's Door with a Kinova Jaco under operational-space control (Section 4.2).
+
+    python -m experiments.door                                   # small default, runs on a CPU
+    python -m experiments.door --num-envs 8192 --total-steps 20_000_000 --seeds 3   # GPU
+
+`--agent options-chain|option-critic|sac`, `--preset thesis|fast`, `--physics fidelity|fast`;
+`--help` lists every flag.
+"""
+
+import envs
+from experiments.common import Args, main
+
+DEFAULTS = Args(
+    num_envs=64,
+    total_steps=64 * 20 * 4,
+    chunk_steps=20,
+    preset="fast",
+    physics="fast",
+    checkpoint_every=2,
+    eval_episodes=2,
+)
+
+if __name__ == "__main__":
+    main("door", lambda args: envs.make("door", physics=args.physics), DEFAULTS)
