@@ -1,0 +1,1 @@
+"""Throughput benchmarks and peer comparisons (scripts, not timed tests)."""

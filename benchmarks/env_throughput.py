@@ -1,0 +1,178 @@
+"""Env steps per second of bring_ball: MJX (`fast`, `fidelity`) vs dm_control on the CPU.
+
+MJX: `BatchedEnv(BringBall(physics=...), N).step` with uniform random actions under `jax.jit` +
+`lax.scan`, per num_envs. Each figure times one scan of `--steps` steps after a warm-up scan
+of the same length (compile + first run) that it continues from, so with the default 500 steps
+every timed window holds exactly one batch auto-reset, as training would.
+dm_control: `suite.load("manipulator", "bring_ball")` stepped with random actions, in one
+process and in one process per core (multiprocessing); skipped when dm_control is missing.
+
+    python -m benchmarks.env_throughput --model-dir exported_model/ --num-envs 256 1024 4096
+    python -m envs.bring_ball.model --export exported_model/   # on a machine with dm_control
+
+One JSON line per figure is appended to `--out` (benchmarks/results.jsonl by default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib.util
+import json
+import multiprocessing
+import os
+import pathlib
+import platform
+import subprocess
+import time
+
+import jax
+import numpy as np
+
+DEFAULT_NUM_ENVS = (256, 1024, 4096, 16384)
+RESULTS = pathlib.Path(__file__).with_name("results.jsonl")
+
+
+def device_name() -> str:
+    dev = jax.devices()[0]
+    if dev.platform != "cpu":
+        return dev.device_kind
+    return f"{cpu_model()} ({os.cpu_count()} cores)"
+
+
+def cpu_model() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "CPU"
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+            cwd=pathlib.Path(__file__).parent,
+        )  # fmt: skip
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def mjx_steps_per_second(physics: str, num_envs: int, steps: int, model_dir: str | None) -> float:
+    """Env steps/s of one timed scan of `steps` batched steps (after an equal warm-up scan)."""
+    from envs.bring_ball import BringBall
+    from envs.wrappers import BatchedEnv
+
+    env = BatchedEnv(BringBall(physics=physics, model_dir=model_dir), num_envs)
+
+    @jax.jit
+    def run(state, key):
+        def body(s, k):
+            a = jax.random.uniform(k, (num_envs, env.env.action_size), minval=-1.0, maxval=1.0)
+            return env.step(s, a), None
+
+        return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
+
+    state = jax.block_until_ready(jax.jit(env.reset)(jax.random.PRNGKey(0)))
+    state = jax.block_until_ready(run(state, jax.random.PRNGKey(1)))  # compile + warm-up
+    start = time.perf_counter()
+    jax.block_until_ready(run(state, jax.random.PRNGKey(2)))
+    return num_envs * steps / (time.perf_counter() - start)
+
+
+def _dm_control_worker(seed: int, steps: int, barrier=None, results=None) -> tuple[int, float]:
+    """Step dm_control's bring_ball `steps` times; (steps, seconds), load time excluded."""
+    from dm_control import suite
+
+    env = suite.load("manipulator", "bring_ball", task_kwargs={"random": seed})
+    spec, rng = env.action_spec(), np.random.default_rng(seed)
+    ts = env.reset()
+    if barrier is not None:
+        barrier.wait()  # all processes step at the same time
+    start = time.perf_counter()
+    for _ in range(steps):
+        if ts.last():
+            ts = env.reset()
+        ts = env.step(rng.uniform(spec.minimum, spec.maximum))
+    out = (steps, time.perf_counter() - start)
+    if results is not None:
+        results.put(out)
+    return out
+
+
+def dm_control_steps_per_second(num_procs: int, steps: int) -> float:
+    """Env steps/s of dm_control's bring_ball over `num_procs` concurrent processes.
+
+    Total steps / the slowest process's stepping time (model loading and process start-up are
+    not counted; the episode resets dm_control does every 1000 steps are).
+    """
+    if num_procs == 1:
+        n, seconds = _dm_control_worker(0, steps)
+        return n / seconds
+    ctx = multiprocessing.get_context("spawn")
+    barrier, results = ctx.Barrier(num_procs), ctx.Queue()
+    procs = [
+        ctx.Process(target=_dm_control_worker, args=(i, steps, barrier, results))
+        for i in range(num_procs)
+    ]
+    for p in procs:
+        p.start()
+    outs = [results.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(n for n, _ in outs) / max(t for _, t in outs)
+
+
+def record(rows: list[dict], out: pathlib.Path | None) -> None:
+    print(f"\n{'config':<18}{'num_envs':>10}{'env steps/s':>16}   device")
+    for r in rows:
+        print(f"{r['config']:<18}{r['num_envs']:>10}{r['value']:>16,.0f}   {r['device']}")
+    if out is not None:
+        with out.open("a") as f:
+            for r in rows:
+                f.write(json.dumps(r) + "\n")
+        print(f"\nappended {len(rows)} lines to {out}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-envs", type=int, nargs="+", default=list(DEFAULT_NUM_ENVS))
+    parser.add_argument("--configs", nargs="*", default=["fast", "fidelity"], help="none: skip MJX")
+    parser.add_argument("--steps", type=int, default=500, help="steps per timed scan")
+    parser.add_argument("--model-dir", default=None, help="exported model (no dm_control needed)")
+    parser.add_argument("--dm-control-steps", type=int, default=2000, help="per process; 0: skip")
+    parser.add_argument("--dm-control-procs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--out", type=pathlib.Path, default=RESULTS)
+    parser.add_argument("--no-record", action="store_true", help="print only")
+    args = parser.parse_args(argv)
+
+    base = {
+        "benchmark": "env_throughput",
+        "env": "bring_ball",
+        "device": device_name(),
+        "date": datetime.date.today().isoformat(),
+        "commit": git_commit(),
+        "unit": "env_steps_per_s",
+    }
+    rows = []
+    for physics in args.configs:
+        for n in args.num_envs:
+            value = mjx_steps_per_second(physics, n, args.steps, args.model_dir)
+            rows.append({**base, "config": physics, "num_envs": n, "value": value})
+            print(f"{physics} num_envs={n}: {value:,.0f} env steps/s", flush=True)
+
+    if args.dm_control_steps > 0 and importlib.util.find_spec("dm_control") is not None:
+        cpu = f"{cpu_model()} ({os.cpu_count()} cores)"
+        for procs, name in ((1, "dm_control-1proc"), (args.dm_control_procs, "dm_control-Nproc")):
+            value = dm_control_steps_per_second(procs, args.dm_control_steps)
+            rows.append({**base, "config": name, "num_envs": procs, "value": value, "device": cpu})
+    elif args.dm_control_steps > 0:
+        print("dm_control is not installed: skipping the dm_control comparison")
+    record(rows, None if args.no_record else args.out)
+
+
+if __name__ == "__main__":
+    main()

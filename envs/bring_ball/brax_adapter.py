@@ -1,0 +1,57 @@
+"""`BraxEnv`: any `envs.base.Env` (here BringBall) as a `brax.envs.base.Env`.
+
+So `brax.training.agents.sac.train(environment=BraxEnv(env), ...)` trains on it unchanged:
+`reset(rng)` / `step(state, action)` return a brax `State` whose `pipeline_state` is the env's
+data (an `mjx.Data`), `reward` = Φ_task(s') - Φ_task(s) (the SAC baseline's flat reward),
+`done` = 0 (no terminal states; brax's EpisodeWrapper adds the time limit), and the env's
+metrics and info.
+
+Brax's AutoResetWrapper resets by copying the *first* state of the batch's episode back
+(`first_pipeline_state`) without touching `info`, so `info["stage_values"]` would still hold the
+finished episode's values. `step` therefore recomputes the stage values of s from the
+`pipeline_state` it is given, which keeps the reward right after such a reset. (That wrapper
+also reuses one initial state per env, the pitfall DESIGN.md warns of; our BatchedEnv does not.)
+"""
+
+from __future__ import annotations
+
+import jax
+from brax.envs.base import Env as _BraxBase
+from brax.envs.base import State as BraxState
+
+from envs.base import Env, State
+
+
+class BraxEnv(_BraxBase):
+    """A brax view of `env`; `env` must offer `stage_values(data)` (as BringBall does)."""
+
+    def __init__(self, env: Env):
+        self.env = env
+
+    def reset(self, rng: jax.Array) -> BraxState:
+        return self._to_brax(self.env.reset(rng))
+
+    def step(self, state: BraxState, action: jax.Array) -> BraxState:
+        info = dict(state.info)
+        info["stage_values"] = self.env.stage_values(state.pipeline_state)
+        ours = State(state.pipeline_state, state.obs, state.reward, state.done, state.metrics, info)
+        return self._to_brax(self.env.step(ours, action))
+
+    @staticmethod
+    def _to_brax(s: State) -> BraxState:
+        return BraxState(
+            pipeline_state=s.data, obs=s.obs, reward=s.reward, done=s.done,
+            metrics=s.metrics, info=s.info,
+        )  # fmt: skip
+
+    @property
+    def observation_size(self) -> int:
+        return self.env.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return self.env.action_size
+
+    @property
+    def backend(self) -> str:
+        return "mjx"

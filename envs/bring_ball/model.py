@@ -1,0 +1,249 @@
+"""The bring_ball MuJoCo model: dm_control's manipulator XML, physics configs, export and indices.
+
+The XML is read from the installed dm_control package (never copied into this repo) and reduced
+as `dm_control.suite.manipulator.make_model(use_peg=False, insert=False)` does: the peg, its
+target, the slot and the cup are removed. One change of ours: the `target_ball` body becomes a
+mocap body, so each env's target lives in `mjx.Data.mocap_pos/quat` (dm_control moves it through
+`model.body_pos`, which in MJX would be one target for the whole batch). The target's geom has
+contype = conaffinity = 0, so this changes no dynamics.
+
+On a machine without dm_control, `export_model(folder)` (or `python -m envs.bring_ball.model
+--export DIR`) writes the XML and its included assets, and `load_model(..., model_dir=DIR)`
+reads them from there; a given folder is always preferred over the dm_control package.
+
+Two physics configs (`PHYSICS`), picked by name:
+- `fidelity`: dm_control's own options, untouched (Newton, elliptic cones, 100 iterations,
+  50 line-search iterations, timestep 0.001 s, i.e. 10 substeps per 0.01 s control step), every
+  contact pair of the XML.
+- `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 10 solver / 10 line-search
+  iterations, and contacts pruned by contype/conaffinity to the ones the task needs: ball vs
+  every arm geom and vs floor/walls; the links that can reach the floor or walls (lower arm,
+  hand, fingers) vs floor/walls; thumbtip vs fingertip (a gripper closing on nothing stops
+  there). Dropped: the background plane (nothing reaches it) and the arm's self-collisions
+  (only a folded-over arm meets itself). 57 pairs instead of 133. Not 0.005 s × 2: MuJoCo
+  raises a solref time constant below 2·timestep to 2·timestep, so the XML's 0.005 s contacts,
+  joint limits and finger coupling would turn twice as soft (the open gripper then overshoots
+  its joint limit by 0.26 rad instead of 0.07). Not 4 iterations: a scripted grasp then fails
+  more often (docs/bring_ball.md). The measured deviation from `fidelity` is there too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import pathlib
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+
+CONTROL_TIMESTEP = 0.01  # seconds, dm_control's _CONTROL_TIMESTEP
+XML_NAME = "manipulator_bring_ball.xml"
+_UNUSED_PROPS = ("peg", "target_peg", "slot", "cup")  # make_model(use_peg=False, insert=False)
+_INCLUDES = ("common/visual.xml", "common/skybox.xml", "common/materials.xml")
+
+ARM_JOINTS = ("arm_root", "arm_shoulder", "arm_elbow", "arm_wrist")
+GRIPPER_JOINTS = ("finger", "fingertip", "thumb", "thumbtip")  # dm_control's _ARM_JOINTS order
+BALL_JOINTS = ("ball_x", "ball_z", "ball_y")
+_ARM_MOTORS = ("root", "shoulder", "elbow", "wrist")
+TOUCH_SENSORS = ("palm_touch", "finger_touch", "thumb_touch", "fingertip_touch", "thumbtip_touch")
+
+# Contact pruning of the `fast` config: geoms collide iff (ct1 & ca2) | (ct2 & ca1).
+_ENV, _BALL, _REACH, _HIGH, _THUMBTIP = 1, 2, 4, 8, 16
+_ENV_GEOMS = ("floor", "wall1", "wall2")
+# Links that can reach the floor or the walls (the root is at z = 0.4, 0.566 m from each wall;
+# upper + middle arm with radius reach 0.347 m, so they touch neither; the lower arm can).
+_REACHING_GEOMS = (
+    "lower_arm", "hand", "palm1", "palm2", "thumb1", "thumb2", "finger1", "finger2",
+    "fingertip1", "fingertip2",
+)  # fmt: skip
+_THUMBTIPS = ("thumbtip1", "thumbtip2")  # also touch the fingertips (closing on nothing)
+_FINGERTIPS = ("fingertip1", "fingertip2")
+_HIGH_GEOMS = ("upper_arm", "middle_arm")  # can only meet a ball in the air
+
+
+@dataclasses.dataclass(frozen=True)
+class PhysicsConfig:
+    """Simulation options; `None` keeps the XML's value (dm_control's)."""
+
+    name: str
+    timestep: float | None = None
+    iterations: int | None = None
+    ls_iterations: int | None = None
+    prune_contacts: bool = False
+
+
+PHYSICS: dict[str, PhysicsConfig] = {
+    "fidelity": PhysicsConfig("fidelity"),
+    "fast": PhysicsConfig(
+        "fast", timestep=0.0025, iterations=10, ls_iterations=10, prune_contacts=True
+    ),
+}
+
+
+def physics_config(name: str) -> PhysicsConfig:
+    """The named physics config; `ValueError` naming the valid ones otherwise."""
+    if name not in PHYSICS:
+        raise ValueError(f"unknown physics {name!r}; valid choices: {sorted(PHYSICS)}")
+    return PHYSICS[name]
+
+
+def _dm_control_suite_dir() -> pathlib.Path:
+    spec = importlib.util.find_spec("dm_control")
+    if spec is None or not spec.submodule_search_locations:
+        raise FileNotFoundError(
+            "dm_control is not installed: pass model_dir, a folder written by "
+            "`python -m envs.bring_ball.model --export DIR` on a machine that has it"
+        )
+    return pathlib.Path(next(iter(spec.submodule_search_locations))) / "suite"
+
+
+def bring_ball_xml() -> tuple[str, dict[str, bytes]]:
+    """(XML string, assets) of the bring_ball model, read from the installed dm_control."""
+    suite = _dm_control_suite_dir()
+    root = ET.fromstring((suite / "manipulator.xml").read_text())
+    for parent in root.iter():
+        for child in list(parent):
+            if child.tag == "body" and child.get("name") in _UNUSED_PROPS:
+                parent.remove(child)
+    for body in root.iter("body"):
+        if body.get("name") == "target_ball":
+            body.set("mocap", "true")
+    assets = {f"./{name}": (suite / name).read_bytes() for name in _INCLUDES}
+    return ET.tostring(root, encoding="unicode"), assets
+
+
+def export_model(folder: str | pathlib.Path) -> pathlib.Path:
+    """Write the bring_ball XML and its assets into `folder`; returns the XML's path."""
+    folder = pathlib.Path(folder)
+    xml, assets = bring_ball_xml()
+    for name, content in assets.items():
+        path = folder / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(content)
+    (folder / XML_NAME).write_text(xml)
+    return folder / XML_NAME
+
+
+def _prune_contacts(m: mujoco.MjModel) -> None:
+    """Keep only the contacts the task needs (see the module docstring)."""
+    m.geom_contype[:] = 0
+    m.geom_conaffinity[:] = 0
+
+    def put(names, contype, conaffinity):
+        for n in names:
+            g = m.geom(n).id
+            m.geom_contype[g], m.geom_conaffinity[g] = contype, conaffinity
+
+    put(_ENV_GEOMS, _ENV, 0)
+    put(_REACHING_GEOMS, _REACH, _ENV)
+    put(_THUMBTIPS, _THUMBTIP, _ENV)
+    put(_FINGERTIPS, _REACH, _ENV | _THUMBTIP)
+    put(_HIGH_GEOMS, _HIGH, 0)
+    put(("ball",), _BALL, _ENV | _REACH | _HIGH | _THUMBTIP)
+
+
+def load_model(
+    physics: str = "fidelity", model_dir: str | pathlib.Path | None = None
+) -> mujoco.MjModel:
+    """The bring_ball MjModel with the named physics config applied.
+
+    Reads `model_dir/manipulator_bring_ball.xml` when `model_dir` is given, else dm_control's XML.
+    """
+    cfg = physics_config(physics)
+    if model_dir is not None:
+        m = mujoco.MjModel.from_xml_path(str(pathlib.Path(model_dir) / XML_NAME))
+    else:
+        m = mujoco.MjModel.from_xml_string(*bring_ball_xml())
+    if cfg.timestep is not None:
+        m.opt.timestep = cfg.timestep
+    if cfg.iterations is not None:
+        m.opt.iterations = cfg.iterations
+    if cfg.ls_iterations is not None:
+        m.opt.ls_iterations = cfg.ls_iterations
+    if cfg.prune_contacts:
+        _prune_contacts(m)
+    n_substeps(m)  # validates the timestep
+    return m
+
+
+def n_substeps(m: mujoco.MjModel) -> int:
+    """Physics steps per control step (0.01 s); the timestep must divide it."""
+    n = round(CONTROL_TIMESTEP / m.opt.timestep)
+    if n < 1 or abs(n * m.opt.timestep - CONTROL_TIMESTEP) > 1e-9:
+        raise ValueError(f"timestep {m.opt.timestep} does not divide {CONTROL_TIMESTEP}")
+    return n
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelIndex:
+    """Addresses of the named joints, bodies, sites and sensors (static numpy ints)."""
+
+    arm_joints: np.ndarray  # joint ids
+    arm_qpos: np.ndarray
+    arm_qvel: np.ndarray
+    gripper_qpos: np.ndarray
+    gripper_qvel: np.ndarray
+    ball_qpos: np.ndarray  # x, z, y-rotation
+    ball_qvel: np.ndarray
+    touch: np.ndarray  # sensordata addresses
+    hand: int
+    ball: int
+    target: int  # body id
+    target_mocap: int
+    fingertip: int
+    thumbtip: int
+    grasp_site: int
+    ball_radius: float
+    fingertip_radius: float
+    arm_range: np.ndarray  # [8, 2] sampling range of arm + gripper joints (dm_control's)
+    arm_gear: np.ndarray  # [4] gears of the arm motors
+
+    @classmethod
+    def from_model(cls, m: mujoco.MjModel) -> ModelIndex:
+        def qpos(names):
+            return np.array([m.jnt_qposadr[m.joint(n).id] for n in names])
+
+        def qvel(names):
+            return np.array([m.jnt_dofadr[m.joint(n).id] for n in names])
+
+        joints = ARM_JOINTS + GRIPPER_JOINTS
+        ids = [m.joint(n).id for n in joints]
+        limited = m.jnt_limited[ids].astype(bool)
+        lo = np.where(limited, m.jnt_range[ids, 0], -np.pi)
+        hi = np.where(limited, m.jnt_range[ids, 1], np.pi)
+        return cls(
+            arm_joints=np.array([m.joint(n).id for n in ARM_JOINTS]),
+            arm_qpos=qpos(ARM_JOINTS),
+            arm_qvel=qvel(ARM_JOINTS),
+            gripper_qpos=qpos(GRIPPER_JOINTS),
+            gripper_qvel=qvel(GRIPPER_JOINTS),
+            ball_qpos=qpos(BALL_JOINTS),
+            ball_qvel=qvel(BALL_JOINTS),
+            touch=np.array([m.sensor_adr[m.sensor(n).id] for n in TOUCH_SENSORS]),
+            hand=m.body("hand").id,
+            ball=m.body("ball").id,
+            target=m.body("target_ball").id,
+            target_mocap=int(m.body_mocapid[m.body("target_ball").id]),
+            fingertip=m.body("fingertip").id,
+            thumbtip=m.body("thumbtip").id,
+            grasp_site=m.site("grasp").id,
+            ball_radius=float(m.geom_size[m.geom("ball").id, 0]),
+            fingertip_radius=float(m.geom_size[m.geom("fingertip1").id, 0]),
+            arm_range=np.stack([lo, hi], -1),
+            arm_gear=np.array([m.actuator_gear[m.actuator(n).id, 0] for n in _ARM_MOTORS]),
+        )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--export", metavar="DIR", required=True, help="folder to write into")
+    args = parser.parse_args(argv)
+    path = export_model(args.export)
+    load_model("fidelity", args.export)  # check that it loads from there
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
