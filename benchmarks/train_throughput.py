@@ -17,9 +17,11 @@ import os
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.record import append_result, device_name
+from seqsoac_jax import distributed
 from seqsoac_jax.config import TrainConfig
 from seqsoac_jax.presets import preset
 from seqsoac_jax.train import Learner
@@ -47,15 +49,16 @@ def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks
         updates_per_step=1,
     )
     learner = Learner(env, agent, TrainConfig(num_envs=num_envs, chunk_steps=chunk_steps))
+    # The same program the experiment commands run: [devices = 1, seeds = 1] state, donated.
     t0 = time.time()
-    ts = jax.jit(learner.init)(jax.random.PRNGKey(0))
-    compiled = jax.jit(learner.chunk).lower(ts).compile()
+    ts = distributed.init_fn(learner)(jax.random.split(jax.random.PRNGKey(0), 1))
+    compiled = distributed.chunk_fn(learner).lower(ts, jnp.int32(0)).compile()
     compile_s = time.time() - t0
-    ts, m = compiled(ts)  # warm-up (fills the buffers so every option updates)
+    ts, m = compiled(ts, jnp.int32(0))  # warm-up (fills the buffers so every option updates)
     jax.block_until_ready(ts)
     t = time.time()
-    for _ in range(chunks):
-        ts, m = compiled(ts)
+    for c in range(1, chunks + 1):
+        ts, m = compiled(ts, jnp.int32(c * chunk_steps))
     jax.block_until_ready(ts)
     dt = time.time() - t
     steps = chunks * chunk_steps
@@ -63,7 +66,7 @@ def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks
         "env_steps_per_s": steps * num_envs / dt,
         "grad_steps_per_s": steps / dt,
         "compile_s": compile_s,
-        "updated_options": float(np.asarray(m["train/updates"])) / chunk_steps,
+        "updated_options": float(np.asarray(m["train/updates"]).reshape(-1)[0]) / chunk_steps,
     }
 
 

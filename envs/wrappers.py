@@ -63,20 +63,27 @@ class BatchedEnv:
         zeros = jnp.zeros((self.num_envs,), jnp.int32)
         return self._decorate(state, zeros, zeros.astype(bool))
 
-    def step(self, state: State, action: jax.Array) -> State:
+    def step(self, state: State, action: jax.Array, t: jax.Array | None = None) -> State:
+        """One step of every env. `t`, the batch's step index since the first reset, makes the
+        reset condition static-shaped and unbatched ((t + 1) % episode_length == 0): episodes are
+        synchronous, and under vmap a `cond` on a batched condition would run both branches."""
         nxt = jax.vmap(self.env.step)(state, action)
-        t = state.info["step"] + 1
-        trunc = t >= self.episode_length
-        nxt = self._decorate(nxt, t, trunc)
+        count = state.info["step"] + 1
+        trunc = count >= self.episode_length
+        nxt = self._decorate(nxt, count, trunc)
 
         def reset_finished(s: State) -> State:
             keys = jax.vmap(lambda k: jax.random.split(k)[1])(s.info["rng"])
             fresh = jax.vmap(self.env.reset)(keys)
             info = dict(fresh.info)
             info.update({k: s.info[k] for k in TRANSITION_KEYS})
-            info["step"] = jnp.zeros_like(t)
+            info["step"] = jnp.zeros_like(count)
             # The transition's own reward and metrics stay; the state moves on to the new episode.
             fresh = fresh.replace(info=info, reward=s.reward, done=s.done, metrics=s.metrics)
             return _where(trunc, fresh, s)
 
-        return jax.lax.cond(jnp.any(trunc), reset_finished, lambda s: s, nxt)
+        if t is None:
+            any_done = jnp.any(trunc)
+        else:
+            any_done = (t + 1) % self.episode_length == 0
+        return jax.lax.cond(any_done, reset_finished, lambda s: s, nxt)

@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from seqsoac_jax import checkpoint, distributed
@@ -190,7 +191,7 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
         ts, start = checkpoint.load(ckpt, ts, config_json)
         print(f"resumed from {ckpt} (chunk {start})")
     # Compile the chunk apart from training time (AOT lowering does not run it).
-    compiled = chunk_fn.lower(ts).compile()
+    compiled = chunk_fn.lower(ts, jnp.int32(0)).compile()
     compile_s = time.time() - t0
     print(f"compiled in {compile_s:.1f} s")
 
@@ -204,7 +205,7 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
     try:
         for c in range(start, cfg.num_chunks):
             t = time.time()
-            ts, metrics = compiled(ts)
+            ts, metrics = compiled(ts, jnp.int32(c * cfg.chunk_steps))
             metrics = jax.device_get(jax.tree.map(lambda x: x[0], metrics))  # same on every shard
             dt = time.time() - t
             train_s += dt

@@ -50,18 +50,25 @@ def init_fn(learner: Learner, mesh: Mesh | None = None):
 
 
 def chunk_fn(learner: Learner, mesh: Mesh | None = None):
-    """(state [D, S, ...]) -> (state, metrics [D, S, ...]): one chunk of every shard and seed."""
-    per_shard = jax.vmap(learner.chunk)  # over seeds
+    """(state [D, S, ...], t0) -> (state, metrics [D, S, ...]): one chunk of every shard and
+    seed; `t0` (int32 scalar) is the vectorised-step index at the chunk's start. The input is not
+    donated: a fresh state holds aliased leaves (the target critics are the critics, the reset's
+    `final_obs` is its `obs`), which XLA refuses to donate twice."""
+    per_shard = jax.vmap(learner.chunk, in_axes=(0, None))  # over seeds
     if mesh is None or learner.num_shards == 1:
-        return jax.jit(jax.vmap(per_shard, axis_name=SHARD_AXIS))
+        f = jax.vmap(per_shard, in_axes=(0, None), axis_name=SHARD_AXIS)
+        return jax.jit(f)
     if mesh.devices.size != learner.num_shards:
         raise ValueError(
             f"the mesh has {mesh.devices.size} devices for {learner.num_shards} shards"
         )
 
-    def local(ts):  # this device's block [1, S, ...]
-        ts, metrics = per_shard(jax.tree.map(lambda x: x[0], ts))
+    def local(ts, t0):  # this device's block [1, S, ...]
+        ts, metrics = per_shard(jax.tree.map(lambda x: x[0], ts), t0)
         return jax.tree.map(lambda x: x[None], (ts, metrics))
 
     spec = PartitionSpec(SHARD_AXIS)
-    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False))
+    f = jax.shard_map(
+        local, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=spec, check_vma=False
+    )
+    return jax.jit(f)

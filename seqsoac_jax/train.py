@@ -136,8 +136,9 @@ class Learner:
             "next_stage_values": jnp.zeros((s_size,)),
             "done": jnp.zeros(()),
         }
-        values = self.all_option_values(params, params["critic"], env_state, k_opt)
-        option = first_option(self.spec, values, k_opt, self.agent.option_temperature)
+        k_val, k_pick = jax.random.split(k_opt)
+        values = self.all_option_values(params, params["critic"], env_state, k_val)
+        option = first_option(self.spec, values, k_pick, self.agent.option_temperature)
         e = self.local_envs
         return TrainState(
             params=params,
@@ -203,13 +204,15 @@ class Learner:
         )
         return b_all[option, jnp.arange(obs.shape[0])]
 
-    def collect(self, ts: TrainState, key: jax.Array):
-        """One vectorised rollout step (Algorithm 4, T = 1) and its storage (Algorithm 5 l. 5)."""
+    def collect(self, ts: TrainState, key: jax.Array, t: jax.Array | None = None):
+        """One vectorised rollout step (Algorithm 4, T = 1) and its storage (Algorithm 5 l. 5).
+
+        `t` is the vectorised-step index (unbatched; see `chunk`)."""
         k_act, k_term, k_next, k_first, k_val = jax.random.split(key, 5)
         env_state, option = ts.env_state, ts.option
         obs, sv = env_state.obs, env_state.info["stage_values"]
         action = self.act(ts.params, option, obs, sv, k_act)
-        nxt = self.benv.step(env_state, action)
+        nxt = self.benv.step(env_state, action, t)
         s2, sv2 = nxt.info["final_obs"], nxt.info["final_stage_values"]
 
         if self.spec.execution == "sac":
@@ -226,13 +229,14 @@ class Learner:
 
         beta = self.termination_probs(ts.params, option, s2)
         terminate = jax.random.uniform(k_term, beta.shape) < beta
-        values2 = self.all_option_values(ts.params, ts.target_critic, None, k_val, s2, sv2)
+        # Option values at the state each env goes on from: s' where the episode continues (the
+        # successor pick on termination), the fresh initial state where it was reset (first pick).
+        values = self.all_option_values(ts.params, ts.target_critic, nxt, k_val)
         new_option = next_option(
-            self.spec, option, terminate, values2, k_next, self.agent.option_temperature
+            self.spec, option, terminate, values, k_next, self.agent.option_temperature
         )
         done = nxt.done > 0.5
-        values_new = self.all_option_values(ts.params, ts.target_critic, nxt, k_val)
-        start = first_option(self.spec, values_new, k_first, self.agent.option_temperature)
+        start = first_option(self.spec, values, k_first, self.agent.option_temperature)
         new_option = jnp.where(done, start, new_option)
 
         transition = {
@@ -252,7 +256,7 @@ class Learner:
         ep_max = jnp.maximum(ts.ep_max_potential, potential)
         n = self.num_options
         onehot = jax.nn.one_hot(option, n)
-        started = jax.nn.one_hot(new_option, n) * ((new_option != option) | done)[:, None]
+        started = jax.nn.one_hot(new_option, n) * (terminate | done)[:, None]
         stats = {
             "episodes": done.sum(),
             "max_potential_sum": jnp.where(done, ep_max, 0.0).sum(),
@@ -298,6 +302,7 @@ class Learner:
             )  # [N, B]
             probs = jax.nn.softmax(vals / cfg.option_temperature, axis=0)
             v_next = jnp.sum(probs * vals, axis=0)  # V_Ω(s')
+            v_own = vals[omega]  # the same sample as inside V_Ω: a lower-variance advantage
         else:
             v_next = v_own
 
@@ -379,9 +384,9 @@ class Learner:
         )
         return ts, aux
 
-    def step(self, ts: TrainState, _=None):
+    def step(self, ts: TrainState, t: jax.Array | None = None):
         rng, k_collect, k_update = jax.random.split(ts.rng, 3)
-        ts, stats = self.collect(ts.replace(rng=rng), k_collect)
+        ts, stats = self.collect(ts.replace(rng=rng), k_collect, t)
 
         def grad_step(carry, k):
             carry, aux = self.update(carry, k)
@@ -393,10 +398,18 @@ class Learner:
         stats.update({k: v.sum(0) for k, v in aux.items()})
         return ts, stats
 
-    def chunk(self, ts: TrainState):
-        """`chunk_steps` vectorised steps under one scan; returns (state, chunk metrics)."""
+    def chunk(self, ts: TrainState, t0: jax.Array | None = None):
+        """`chunk_steps` vectorised steps under one scan; returns (state, chunk metrics).
+
+        `t0` is the vectorised-step index at the chunk's start (chunk index × chunk_steps). Pass
+        it unbatched when the chunk runs under vmap (seeds) or shard_map: episodes are
+        synchronous, so the auto-reset can then be a real branch taken once per episode; with a
+        batched condition XLA would run the reset at every step.
+        """
         self.trace_count += 1
-        ts, stats = jax.lax.scan(self.step, ts, None, length=self.train_cfg.chunk_steps)
+        n = self.train_cfg.chunk_steps
+        steps = None if t0 is None else t0 + jnp.arange(n, dtype=jnp.int32)
+        ts, stats = jax.lax.scan(self.step, ts, steps, length=n)
         sums = jax.tree.map(lambda x: x.sum(0), stats)
         if self.axis:  # rollout statistics add up over shards; losses are already shard means
             sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS}, self.axis))
@@ -411,14 +424,14 @@ class Learner:
     def train(self, key: jax.Array, progress: Callable | None = None):
         """Pure end-to-end training: init + every chunk under one scan; metrics stacked [C, ...]."""
 
-        def body(ts, _):
-            ts, metrics = self.chunk(ts)
+        def body(ts, c):
+            ts, metrics = self.chunk(ts, c * self.train_cfg.chunk_steps)
             if progress is not None:
                 jax.debug.callback(progress, ts.env_steps * self.train_cfg.num_envs, metrics)
             return ts, metrics
 
         ts = self.init(key)
-        return jax.lax.scan(body, ts, None, length=self.train_cfg.num_chunks)
+        return jax.lax.scan(body, ts, jnp.arange(self.train_cfg.num_chunks, dtype=jnp.int32))
 
     # --- evaluation -----------------------------------------------------------------------------
 
@@ -434,19 +447,20 @@ class Learner:
         With `record`, also `data`: the env data of episode 0 after each step, [T, ...].
         """
         benv = BatchedEnv(self.env, num_episodes)
-        k_reset, k_first, k_run = jax.random.split(key, 3)
+        k_reset, k_val, k_first, k_run = jax.random.split(key, 4)
         state = benv.reset(k_reset)
-        values = self.all_option_values(params, target_critic, state, k_first)
+        values = self.all_option_values(params, target_critic, state, k_val)
         option = first_option(
             self.spec, values, k_first, self.agent.option_temperature, greedy=deterministic
         )
 
-        def body(carry, k):
+        def body(carry, xs):
+            k, t = xs
             state, option = carry
             k_act, k_term, k_next, k_val = jax.random.split(k, 4)
             obs, sv = state.obs, state.info["stage_values"]
             action = self.act(params, option, obs, sv, k_act, deterministic)
-            nxt = benv.step(state, action)
+            nxt = benv.step(state, action, t)
             if self.spec.execution == "sac":
                 r = nxt.reward
             else:
@@ -476,7 +490,8 @@ class Learner:
                 out["data"] = jax.tree.map(lambda x: x[0], nxt.data)
             return (nxt, new_option), out
 
-        steps = jax.random.split(k_run, self.env.episode_length)
+        length = self.env.episode_length
+        steps = (jax.random.split(k_run, length), jnp.arange(length, dtype=jnp.int32))
         _, traj = jax.lax.scan(body, (state, option), steps)
         traj["max_potential"] = traj["task_potential"].max(0)
         traj["return"] = traj["reward"].sum(0)

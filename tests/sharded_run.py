@@ -9,6 +9,7 @@ os.environ["JAX_PLATFORMS"] = "cpu"
 import json
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from envs.switches import Switches
@@ -30,11 +31,12 @@ ts = distributed.init(learner, jax.random.split(jax.random.PRNGKey(0), 1))
 reference = distributed.chunk_fn(learner, None)
 sharded = distributed.chunk_fn(learner, distributed.make_mesh(4))
 a, b = ts, ts
-for _ in range(3):
-    a, ma = reference(a)
-    b, mb = sharded(b)
+p0 = ts.params
+for c in range(3):
+    a, ma = reference(a, jnp.int32(c * 8))
+    b, mb = sharded(b, jnp.int32(c * 8))
 pa, pb = jax.tree.leaves(a.params), jax.tree.leaves(b.params)
-p0 = jax.tree.leaves(ts.params)
+p0 = jax.tree.leaves(p0)
 print(
     json.dumps(
         {

@@ -257,3 +257,14 @@ def test_progress_and_groups(env):
     np.testing.assert_array_equal(progress(task, sv), [0, 1, 2])
     use = option_use(task, jnp.array([[0], [2], [0]]), sv[:, None])
     np.testing.assert_array_equal(use["partitioned"], [False])  # option 0 after switch 2 is on
+
+
+def test_auto_reset_stays_a_branch_under_vmap(env):
+    """With the step index passed unbatched, the vmapped (seeds) program keeps the episode reset
+    as a conditional taken once per episode instead of a select that resets at every step."""
+    from seqsoac_jax import distributed
+
+    lr = Learner(env, AgentConfig(**TINY), TrainConfig(num_envs=4, chunk_steps=3))
+    ts = distributed.init_fn(lr)(jax.random.split(jax.random.PRNGKey(0), 2))
+    hlo = distributed.chunk_fn(lr).lower(ts, jnp.int32(0)).compile().as_text()
+    assert "conditional" in hlo
