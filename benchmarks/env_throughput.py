@@ -22,43 +22,15 @@ import json
 import multiprocessing
 import os
 import pathlib
-import platform
-import subprocess
 import time
 
 import jax
 import numpy as np
 
+from benchmarks.record import cpu_name, device_name, git_commit
+
 DEFAULT_NUM_ENVS = (256, 1024, 4096, 16384)
 RESULTS = pathlib.Path(__file__).with_name("results.jsonl")
-
-
-def device_name() -> str:
-    dev = jax.devices()[0]
-    if dev.platform != "cpu":
-        return dev.device_kind
-    return f"{cpu_model()} ({os.cpu_count()} cores)"
-
-
-def cpu_model() -> str:
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "CPU"
-
-
-def git_commit() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
-            cwd=pathlib.Path(__file__).parent,
-        )  # fmt: skip
-        return out.stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def mjx_steps_per_second(physics: str, num_envs: int, steps: int, model_dir: str | None) -> float:
@@ -165,7 +137,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{physics} num_envs={n}: {value:,.0f} env steps/s", flush=True)
 
     if args.dm_control_steps > 0 and importlib.util.find_spec("dm_control") is not None:
-        cpu = f"{cpu_model()} ({os.cpu_count()} cores)"
+        cpu = cpu_name()
         for procs, name in ((1, "dm_control-1proc"), (args.dm_control_procs, "dm_control-Nproc")):
             value = dm_control_steps_per_second(procs, args.dm_control_steps)
             rows.append({**base, "config": name, "num_envs": procs, "value": value, "device": cpu})

@@ -18,6 +18,11 @@ def device_name() -> str:
     dev = jax.devices()[0]
     if dev.platform != "cpu":
         return dev.device_kind
+    return cpu_name()
+
+
+def cpu_name() -> str:
+    """The CPU model and core count (for figures of CPU simulators)."""
     model = platform.processor() or "CPU"
     try:
         with open("/proc/cpuinfo") as f:
