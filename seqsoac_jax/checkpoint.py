@@ -1,9 +1,10 @@
 """Full-state checkpoints: everything a run needs to continue exactly where it stopped.
 
-The whole `TrainState` pytree (parameters, optimiser states, target critics, per-option replay,
-count table, env states, current options, RNG, counters, running episode statistics) is saved with
-orbax, beside a JSON record of the config and the chunk index. Restoring a checkpoint and going on
-gives the same result as a run that was never stopped (tested on the toy task).
+The whole `TrainState` pytree, leaf by leaf (parameters, optimiser states, target critics,
+per-option replay, count table, env states, current options, RNG, counters, running episode
+statistics) is saved with orbax, beside a JSON record of the config and the chunk index.
+Restoring a checkpoint and going on gives the same result as a run that was never stopped
+(tested on the toy task).
 """
 
 from __future__ import annotations
@@ -37,9 +38,8 @@ def latest(run_dir: str) -> str | None:
 def save(run_dir: str, chunk: int, state: Any, config_json: str) -> str:
     """Write `state` after `chunk` chunks; the meta file is written last, marking it complete."""
     path = os.path.abspath(os.path.join(run_dir, "checkpoints", f"ckpt_{chunk:08d}"))
-    host = jax.tree.map(np.asarray, state)
     with ocp.StandardCheckpointer() as ckptr:
-        ckptr.save(os.path.join(path, "state"), host, force=True)
+        ckptr.save(os.path.join(path, "state"), _payload(state), force=True)
         ckptr.wait_until_finished()
     with open(os.path.join(path, META), "w") as f:
         json.dump({"chunk": chunk, "config": json.loads(config_json)}, f, indent=2)
@@ -61,7 +61,20 @@ def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
         raise ValueError(
             f"checkpoint {path} was written by another config (differs in: {', '.join(diff)})"
         )
-    target = jax.tree.map(lambda x: np.zeros(x.shape, x.dtype), like)
+    target = {k: np.zeros(x.shape, x.dtype) for k, x in _payload(like).items()}
     with ocp.StandardCheckpointer() as ckptr:
-        state = ckptr.restore(os.path.abspath(os.path.join(path, "state")), target)
-    return jax.tree.map(jax.numpy.asarray, state), int(meta["chunk"])
+        saved = ckptr.restore(os.path.abspath(os.path.join(path, "state")), target)
+    leaves, treedef = jax.tree.flatten(like)
+    restored = [saved.get(_key(i), x) for i, x in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, [jax.numpy.asarray(x) for x in restored]), int(meta["chunk"])
+
+
+def _key(i: int) -> str:
+    return f"leaf_{i:05d}"
+
+
+def _payload(state: Any) -> dict[str, np.ndarray]:
+    """The state's leaves by position, without the empty ones (orbax refuses zero-size arrays;
+    MJX data has some, e.g. `act` of a model without actuator dynamics)."""
+    leaves = jax.tree.leaves(state)
+    return {_key(i): np.asarray(x) for i, x in enumerate(leaves) if np.size(x) > 0}
