@@ -1,0 +1,446 @@
+"""The Door scene of robosuite (Jaco + JacoThreeFingerGripper + door + table) as one MjModel.
+
+Composed with `mujoco.MjSpec` from robosuite's installed asset files, read by path (robosuite's
+Python is never imported): `robots/jaco/robot.xml`, `grippers/jaco_three_finger_gripper.xml`,
+`objects/door.xml` (or `door_lock.xml` with `latch=True`) and `arenas/table_arena.xml`. The
+placement constants are those of robosuite's composed `Door` env (TableArena of size
+(0.8, 0.3, 0.05) at (-0.2, -0.35, 0.8); Jaco base at (-0.56, 0, 0.912) on its RethinkMount).
+
+Changes for MJX (each one is listed in docs/door.md):
+- collision geometry is primitive only: each colliding mesh becomes the capsule of its bounding
+  box in the body frame (`_fit_capsules`; MuJoCo's own mesh fitting misplaced the hand's);
+  meshes stay for rendering only (contype = conaffinity = 0, group 1);
+  cylinders become capsules; the finger tip/pad boxes are dropped (the
+  fitted distal capsule covers them and takes the tip's friction);
+- contacts are restricted by contype/conaffinity bits to the pairs that matter: hand and fingers
+  with handle and door panel, arm links 2-6 with the panel, and (latch only) the latch with the
+  door frame. Nothing else collides (table, floor, base, shoulder, finger-finger);
+- the door's sampled pose (robosuite's placement: x, y, yaw) is per-env state, never a model
+  field, so one mjx.Model serves a whole batch: the door's root body has three joints
+  (`door_x`, `door_y` slides, `door_yaw` hinge about z) whose qpos is set at reset, and a stiff
+  weld equality holds it to an empty mocap body `door_pose` whose `mocap_pos/quat` (in
+  mjx.Data) are set to the same pose (`set_door_pose`). MJX does not carry mocap poses to child
+  bodies, so the door cannot be the mocap body itself; robosuite's DoorObject(friction=0,
+  damping=0.1) hinge;
+- fluid density/viscosity 0, no sensors, file textures replaced by flat colours.
+
+`export_model(folder)` writes the compiled scene as a self-contained folder (XML + the meshes
+the visuals use); `load_model(physics, model_dir)` reads such a folder or composes from robosuite.
+`python -m envs.door.model --export DIR` exports both latch variants.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import os
+import shutil
+
+import mujoco
+import numpy as np
+
+ROBOT, GRIPPER, DOOR = "robot0_", "robot0_gripper0_", "door_"
+
+# Jaco's init_qpos (robosuite/models/robots/manipulators/jaco_robot.py) and the gripper's.
+ARM_INIT_QPOS = np.array([3.192, 3.680, -0.000, 1.170, 0.050, 3.760, 3.142])
+GRIPPER_INIT_QPOS = np.array([0.5, 0.0, 0.5, 0.0, 0.5, 0.0])
+ARM_JOINTS = tuple(f"{ROBOT}j2s7s300_joint_{i}" for i in range(1, 8))
+FINGERS = ("thumb", "index", "pinky")
+GRIPPER_JOINTS = tuple(f"{GRIPPER}joint_{f}{s}" for f in FINGERS for s in ("", "_distal"))
+BASE_POS = (-0.56, 0.0, 0.912)
+TABLE_OFFSET = (-0.2, -0.35, 0.8)
+TABLE_FULL_SIZE = (0.8, 0.3, 0.05)
+DOOR_Z = TABLE_OFFSET[2] + 0.3  # robosuite's placement: the door's bottom site at -0.3 on the table
+DOOR_JOINTS = tuple(f"door_{n}" for n in ("x", "y", "yaw"))
+# The weld holding the door root to its pose marker: the stiffest safe time constant (MuJoCo
+# clamps to 2 timesteps of the "fast" physics) and impedance 0.99; the root joints get armature so
+# that arm pushes barely move the door (measured in docs/door.md).
+DOOR_WELD_SOLREF = (0.01, 1.0)
+DOOR_WELD_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+DOOR_ROOT_ARMATURE = 10.0
+
+# contype/conaffinity bits: geoms with contype HAND / ARM / LATCH touch geoms whose conaffinity
+# has that bit; nothing has both, so robot-robot and door-door pairs never form.
+HAND, ARM, LATCH = 2, 4, 8
+VISUAL_GROUP, COLLISION_GROUP = 1, 3
+
+PHYSICS = {
+    # timestep, substeps per action: "fast" = the thesis's 10 controller outputs per action at
+    # robosuite's 20 Hz control; "robosuite" = robosuite's own 0.002 s x 25.
+    "fast": (0.005, 10),
+    "robosuite": (0.002, 25),
+}
+MODEL_FILE = "door.xml"
+
+
+def physics_config(physics: str) -> tuple[float, int]:
+    if physics not in PHYSICS:
+        raise ValueError(f"unknown physics {physics!r}; valid: {sorted(PHYSICS)}")
+    return PHYSICS[physics]
+
+
+def robosuite_assets() -> str:
+    """robosuite's `models/assets` folder, found without importing robosuite."""
+    spec = importlib.util.find_spec("robosuite")
+    if spec is None or not spec.submodule_search_locations:
+        raise FileNotFoundError(
+            "robosuite is not installed: pass model_dir= (a folder written by "
+            "`python -m envs.door.model --export DIR`)"
+        )
+    return os.path.join(spec.submodule_search_locations[0], "models", "assets")
+
+
+def _absolute_meshes(spec: mujoco.MjSpec, xml_path: str) -> None:
+    base = os.path.join(os.path.dirname(xml_path), spec.meshdir or "")
+    for mesh in spec.meshes:
+        mesh.file = os.path.normpath(os.path.join(base, mesh.file))
+    spec.meshdir = ""
+
+
+def _drop_file_textures(spec: mujoco.MjSpec) -> None:
+    for mat in spec.materials:
+        mat.textures = [""] * len(mat.textures)
+    for tex in list(spec.textures):
+        if tex.file:
+            spec.delete(tex)
+
+
+def _visual(geom) -> None:
+    geom.contype, geom.conaffinity, geom.group = 0, 0, VISUAL_GROUP
+
+
+def _collider(geom, contype: int, conaffinity: int) -> None:
+    geom.contype, geom.conaffinity, geom.group = contype, conaffinity, COLLISION_GROUP
+    geom.rgba = [0.5, 0.5, 0.5, 0.3]
+
+
+def _load(path: str) -> mujoco.MjSpec:
+    with open(path) as f:
+        text = f.read()
+    if "<compiler" not in text:  # robosuite merges every part under angle="radian"
+        head, tail = text.split("<mujoco", 1)
+        name, rest = tail.split(">", 1)
+        text = f'{head}<mujoco{name}>\n<compiler angle="radian"/>{rest}'
+    spec = mujoco.MjSpec.from_string(text)
+    _absolute_meshes(spec, path)
+    _drop_file_textures(spec)
+    return spec
+
+
+def _arm(assets: str) -> mujoco.MjSpec:
+    spec = _load(os.path.join(assets, "robots", "jaco", "robot.xml"))
+    for i, name in enumerate(ARM_JOINTS):
+        spec.joint(name.removeprefix(ROBOT)).armature = 5.0 / (i + 1)  # robosuite's RobotModel
+    for geom in list(spec.geoms):
+        if geom.type != mujoco.mjtGeom.mjGEOM_MESH or (geom.conaffinity == 0 and geom.contype == 0):
+            continue
+        if geom.name in ("base_collision", "s_collision"):  # cannot reach the door
+            spec.delete(geom)
+        else:  # links 2-6: the capsule fitted to the link mesh (see _fit_capsules)
+            _collider(geom, ARM, 0)
+    return spec
+
+
+def _gripper(assets: str) -> mujoco.MjSpec:
+    spec = _load(os.path.join(assets, "grippers", "jaco_three_finger_gripper.xml"))
+    for sensor in list(spec.sensors):
+        spec.delete(sensor)
+    tip = {f: spec.geom(f"{f}_tip_collision") for f in FINGERS}
+    tip_friction = {f: list(g.friction) for f, g in tip.items()}
+    for geom in list(spec.geoms):
+        if geom.contype == 0 and geom.conaffinity == 0:
+            continue
+        if geom.type == mujoco.mjtGeom.mjGEOM_BOX:  # tip and pad boxes
+            spec.delete(geom)
+            continue
+        _collider(geom, HAND, 0)
+        for f in FINGERS:
+            if geom.name == f"{f}_distal_collision":
+                geom.friction = tip_friction[f]
+    return spec
+
+
+def _door(assets: str, latch: bool) -> mujoco.MjSpec:
+    spec = _load(os.path.join(assets, "objects", "door_lock.xml" if latch else "door.xml"))
+    hinge = spec.joint("hinge")
+    hinge.damping = [0.1, 0.0, 0.0]  # robosuite's DoorObject(friction=0, damping=0.1)
+    hinge.frictionloss = 0.0
+    for site in list(spec.sites):
+        if site.name != "handle":
+            spec.delete(site)
+    affinity = {"panel": HAND | ARM, "handle": HAND, "handle_base": HAND}
+    if latch:
+        affinity.update({"l_frame": LATCH, "r_frame": LATCH})
+    for geom in list(spec.geoms):
+        body = geom.parent
+        is_latch = geom.name in ("latch", "latch_tip")
+        _visual(geom)
+        if geom.name not in affinity and not is_latch:
+            continue
+        col = body.add_geom(
+            name=f"{geom.name}_collision",
+            type=geom.type,
+            size=geom.size,
+            pos=geom.pos,
+            quat=geom.quat,
+            fromto=geom.fromto,
+            friction=geom.friction,
+        )
+        if geom.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            col.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+            if geom.name == "handle_base":  # its end cap reaches to the cylinder's end
+                col.fromto = [0, 0.0625 if latch else 0.0, 0, 0, -0.125 + geom.size[0], 0]
+            else:
+                col.size = [geom.size[0], max(geom.size[1] - geom.size[0], 1e-3), 0]
+        if is_latch:
+            _collider(col, LATCH, 0)
+        else:
+            _collider(col, 0, affinity[geom.name])
+    return spec
+
+
+def _arena(assets: str) -> mujoco.MjSpec:
+    spec = _load(os.path.join(assets, "arenas", "table_arena.xml"))
+    half = np.array(TABLE_FULL_SIZE) / 2
+    table = spec.body("table")
+    table.pos = np.array(TABLE_OFFSET) - [0, 0, half[2]]
+    legs = 0
+    for geom in list(table.geoms):
+        if geom.name.startswith("table_leg"):  # robosuite's TableArena leg placement
+            sx, sy = (1, -1, -1, 1)[legs], (1, 1, -1, -1)[legs]
+            x = sx * (half[0] - 0.1) if half[0] > 0.1 else 0.0
+            y = sy * (half[1] - 0.1) if half[1] > 0.1 + 0.05 else 0.0
+            leg_half = (TABLE_OFFSET[2] - half[2]) / 2 - half[2] / 2
+            geom.size = [0.025, TABLE_OFFSET[2] / 2 - half[2] / 2 - 0.0125 + 0.0125, 0]
+            geom.size = [0.025, leg_half + half[2] / 2, 0]
+            geom.pos = [x, y, -geom.size[1]]
+            legs += 1
+        else:
+            geom.size = half
+        _visual(geom)
+    spec.geom("floor").contype = spec.geom("floor").conaffinity = 0
+    spec.add_texture(
+        name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
+        rgb1=[0.35, 0.37, 0.4], rgb2=[0.45, 0.47, 0.5],
+    )  # fmt: skip
+    spec.material("floorplane").textures = ["", "grid"] + [""] * 8
+    return spec
+
+
+def compose(latch: bool = False, assets: str | None = None) -> mujoco.MjSpec:
+    """The Door scene from robosuite's asset files (see the module docstring)."""
+    assets = assets or robosuite_assets()
+    spec = _arena(assets)
+    spec.modelname = "door_jaco"
+    opt = spec.option
+    opt.impratio, opt.cone = 20.0, mujoco.mjtCone.mjCONE_ELLIPTIC  # robosuite's options
+    opt.density = opt.viscosity = 0.0
+
+    arm, gripper = _arm(assets), _gripper(assets)
+    hand = arm.body("right_hand").add_frame()
+    arm.attach(gripper, prefix="gripper0_", frame=hand)
+    base = spec.worldbody.add_frame(pos=BASE_POS)
+    spec.attach(arm, prefix=ROBOT, frame=base)
+
+    spec.worldbody.add_body(name=f"{DOOR}pose", mocap=True, pos=[0, 0, DOOR_Z])
+    root = spec.worldbody.add_body(name=f"{DOOR}root", pos=[0, 0, DOOR_Z])
+    for name, kind, axis in zip(
+        DOOR_JOINTS,
+        (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE),
+        ([1, 0, 0], [0, 1, 0], [0, 0, 1]),
+        strict=True,
+    ):
+        root.add_joint(name=name, type=kind, axis=axis, armature=DOOR_ROOT_ARMATURE)
+    spec.add_equality(
+        name=f"{DOOR}weld", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
+        name1=f"{DOOR}root", name2=f"{DOOR}pose", data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1],
+        solref=DOOR_WELD_SOLREF, solimp=DOOR_WELD_SOLIMP,
+    )  # fmt: skip
+    spec.attach(_door(assets, latch), prefix=DOOR, frame=root.add_frame())
+    _fit_capsules(spec)
+    return spec
+
+
+_AXIS_QUAT = {  # rotates the capsule's z axis onto body axis x, y or z
+    0: [np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0],
+    1: [np.sqrt(0.5), -np.sqrt(0.5), 0.0, 0.0],
+    2: [1.0, 0.0, 0.0, 0.0],
+}
+
+
+def _fit_capsules(spec: mujoco.MjSpec) -> None:
+    """Every colliding mesh becomes the capsule of its axis-aligned bounding box in the body
+    frame (axis = the box's longest side, radius = the larger other half-side), written as
+    explicit size/pos/quat so that no collision needs a mesh."""
+    model = spec.compile()
+    for geom in list(spec.geoms):
+        if geom.type != mujoco.mjtGeom.mjGEOM_MESH or geom.contype == geom.conaffinity == 0:
+            continue
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom.name)
+        mid = model.geom_dataid[gid]
+        start = model.mesh_vertadr[mid]
+        verts = model.mesh_vert[start : start + model.mesh_vertnum[mid]]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, model.geom_quat[gid])
+        body = verts @ rot.reshape(3, 3).T + model.geom_pos[gid]
+        lo, hi = body.min(0), body.max(0)
+        half, centre = (hi - lo) / 2, (hi + lo) / 2
+        axis = int(np.argmax(half))
+        radius = float(np.max(np.delete(half, axis)))
+        body_spec = geom.parent
+        fitted = dict(
+            name=geom.name, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            size=[radius, max(half[axis] - radius, 1e-3), 0.0], pos=centre,
+            quat=_AXIS_QUAT[axis], friction=geom.friction, solref=geom.solref,
+            contype=geom.contype, conaffinity=geom.conaffinity, group=geom.group, rgba=geom.rgba,
+        )  # fmt: skip
+        spec.delete(geom)
+        body_spec.add_geom(**fitted)
+
+
+def finish(model: mujoco.MjModel, physics: str) -> mujoco.MjModel:
+    model.opt.timestep = physics_config(physics)[0]
+    return model
+
+
+def load_model(physics: str = "fast", model_dir: str | None = None, latch: bool = False):
+    """The compiled scene: from an exported folder if `model_dir`, else composed from robosuite."""
+    physics_config(physics)
+    if model_dir is not None:
+        path = os.path.join(model_dir, _file_name(latch))
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"{path} not found; export it with python -m envs.door.model")
+        model = mujoco.MjModel.from_xml_path(path)
+    else:
+        model = compose(latch).compile()
+    return finish(model, physics)
+
+
+def _file_name(latch: bool) -> str:
+    return "door_latch.xml" if latch else MODEL_FILE
+
+
+def export_model(folder: str, latch: bool | None = None) -> list[str]:
+    """Write self-contained scene XML(s) and the meshes they render into `folder`."""
+    os.makedirs(os.path.join(folder, "meshes"), exist_ok=True)
+    written = []
+    for lt in (False, True) if latch is None else (latch,):
+        spec = compose(lt)
+        for mesh in spec.meshes:
+            name = f"{mesh.name}.stl"
+            target = os.path.abspath(os.path.join(folder, "meshes", name))
+            shutil.copyfile(mesh.file, target)
+            mesh.file = target
+        xml = spec.to_xml().replace(os.path.abspath(os.path.join(folder, "meshes")) + os.sep, "")
+        xml = xml.replace("<compiler", '<compiler meshdir="meshes"', 1)
+        path = os.path.join(folder, _file_name(lt))
+        with open(path, "w") as f:
+            f.write(xml)
+        mujoco.MjModel.from_xml_path(path)  # loads on its own
+        written.append(path)
+    return written
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelIndex:
+    """Ids and addresses the env, the controller and the task read from the compiled model."""
+
+    arm_qpos: np.ndarray
+    arm_dof: np.ndarray
+    gripper_qpos: np.ndarray
+    gripper_dof: np.ndarray
+    arm_actuators: np.ndarray
+    gripper_actuators: np.ndarray
+    hinge_qpos: int
+    door_root: int
+    door_qpos: np.ndarray  # x, y, yaw of the door's root (the sampled pose)
+    door_dof: np.ndarray
+    eef_site: int
+    handle_site: int
+    door_body: int
+    latch_body: int
+    palm_body: int
+    hand_body: int
+    proximal_bodies: np.ndarray
+    distal_bodies: np.ndarray
+
+    @classmethod
+    def from_model(cls, m: mujoco.MjModel) -> ModelIndex:
+        def jid(n):
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)
+
+        def bid(n):
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)
+
+        def aid(n):
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n)
+
+        arm = [jid(n) for n in ARM_JOINTS]
+        grip = [jid(n) for n in GRIPPER_JOINTS]
+        door = [jid(n) for n in DOOR_JOINTS]
+        return cls(
+            arm_qpos=m.jnt_qposadr[arm].copy(),
+            arm_dof=m.jnt_dofadr[arm].copy(),
+            gripper_qpos=m.jnt_qposadr[grip].copy(),
+            gripper_dof=m.jnt_dofadr[grip].copy(),
+            arm_actuators=np.array([aid(f"{ROBOT}torq_j{i}") for i in range(1, 8)]),
+            gripper_actuators=np.array([aid(f"{GRIPPER}{f}") for f in FINGERS]),
+            hinge_qpos=int(m.jnt_qposadr[jid(f"{DOOR}hinge")]),
+            door_root=bid(f"{DOOR}root"),
+            door_qpos=m.jnt_qposadr[door].copy(),
+            door_dof=m.jnt_dofadr[door].copy(),
+            eef_site=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{GRIPPER}grip_site"),
+            handle_site=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{DOOR}handle"),
+            door_body=bid(f"{DOOR}door"),
+            latch_body=bid(f"{DOOR}latch"),
+            palm_body=bid(f"{GRIPPER}palm"),
+            hand_body=bid(f"{ROBOT}right_hand"),
+            proximal_bodies=np.array([bid(f"{GRIPPER}{f}_proximal") for f in FINGERS]),
+            distal_bodies=np.array([bid(f"{GRIPPER}{f}_distal") for f in FINGERS]),
+        )
+
+
+def door_yaw(quat):
+    """The yaw of a pure z rotation wxyz (robosuite's door placement); works on numpy and jnp."""
+    import jax.numpy as jnp
+
+    return 2.0 * jnp.arctan2(quat[..., 3], quat[..., 0])
+
+
+def set_door_pose(ix: ModelIndex, d, pos, quat):
+    """`d` (mjx.Data, or a batch of them) with the door at pos [3], quat [4] (wxyz, a yaw about z;
+    pos[2] must be DOOR_Z): the root joints' qpos and the weld's mocap marker. Kinematics are not
+    recomputed."""
+    import jax.numpy as jnp
+
+    pos, quat = jnp.asarray(pos), jnp.asarray(quat)
+    pose = jnp.stack([pos[..., 0], pos[..., 1], door_yaw(quat)], -1)
+    return d.replace(
+        qpos=d.qpos.at[..., ix.door_qpos].set(pose.astype(d.qpos.dtype)),
+        mocap_pos=d.mocap_pos.at[..., 0, :].set(pos.astype(d.mocap_pos.dtype)),
+        mocap_quat=d.mocap_quat.at[..., 0, :].set(quat.astype(d.mocap_quat.dtype)),
+    )
+
+
+def set_door_pose_mujoco(m: mujoco.MjModel, d: mujoco.MjData, ix: ModelIndex, pos, quat):
+    """CPU MuJoCo: the door's root joints and its pose marker at pos, quat (robosuite's reset)."""
+    pos, quat = np.asarray(pos, np.float64), np.asarray(quat, np.float64)
+    if abs(pos[2] - DOOR_Z) > 1e-6 or np.abs(quat[1:3]).max() > 1e-6:
+        raise ValueError(f"the door pose must be at z = {DOOR_Z} with a yaw only: {pos}, {quat}")
+    d.mocap_pos[0], d.mocap_quat[0] = pos, quat
+    d.qpos[ix.door_qpos] = pos[0], pos[1], 2.0 * np.arctan2(quat[3], quat[0])
+    d.qvel[ix.door_dof] = 0.0
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description="Export the Door scene (both latch variants).")
+    p.add_argument("--export", required=True, metavar="DIR")
+    args = p.parse_args(argv)
+    for path in export_model(args.export):
+        print(path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,114 @@
+"""A scripted door opener on `CpuDoor`: reach the handle, close the fingers, pull along the arc.
+
+Phases (one action each step, OSC pose deltas as in the env):
+1. approach: the grip site to `standoff` in front of the handle centre, the palm's approach axis
+   turned to face the door (-n, n = the handle's outward normal) and the finger closing axis to
+   vertical (the handle bar is horizontal); grip -1 (open);
+2. insert: the grip site onto the handle centre, same orientation; grip -1;
+3. close: hold the pose, grip +1 for `close_steps` steps;
+4. pull: the goal is the handle's current position turned by `lead` rad further about the hinge
+   axis (the door's arc), orientation turned with the door; grip +1.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from envs.door.osc import OscConfig
+
+
+def _rot(axis, angle):
+    axis = axis / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def _ori_error(desired, current):
+    return 0.5 * np.sum(np.cross(current.T, desired.T), axis=0)
+
+
+class ScriptedOpener:
+    def __init__(self, cpu, standoff=0.08, close_steps=25, lead=0.1, gain=1.0):
+        self.cpu, self.standoff, self.close_steps, self.lead, self.gain = (
+            cpu, standoff, close_steps, lead, gain,
+        )  # fmt: skip
+        m = cpu.m
+        self.hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "door_hinge")
+        self.cfg = OscConfig()
+        self.phase, self.t_phase, self.phases = "approach", 0, []
+
+    def _frames(self):
+        d, ix = self.cpu.d, self.cpu.ix
+        eef = d.site_xpos[ix.eef_site].copy()
+        rot = d.site_xmat[ix.eef_site].reshape(3, 3).copy()
+        approach = eef - d.xpos[ix.palm_body]
+        approach /= np.linalg.norm(approach)
+        prox = d.xpos[ix.proximal_bodies]
+        closing = prox[0] - 0.5 * (prox[1] + prox[2])  # thumb -> the other two
+        closing -= approach * (closing @ approach)
+        closing /= np.linalg.norm(closing)
+        return eef, rot, approach, closing
+
+    def _target_rot(self, rot, approach, closing, normal):
+        want_a = -normal
+        want_c = np.array([0.0, 0.0, 1.0])
+        want_c -= want_a * (want_c @ want_a)
+        want_c /= np.linalg.norm(want_c)
+        if want_c @ closing < 0:
+            want_c = -want_c
+        cur = np.stack([approach, closing, np.cross(approach, closing)], 1)
+        want = np.stack([want_a, want_c, np.cross(want_a, want_c)], 1)
+        return want @ cur.T @ rot
+
+    def _action(self, eef, rot, goal_pos, goal_rot, grip):
+        dpos = np.clip(self.gain * (goal_pos - eef) / self.cfg.pos_scale, -1, 1)
+        dori = np.clip(_ori_error(goal_rot, rot) / self.cfg.ori_scale, -1, 1)
+        return np.r_[dpos, dori, grip]
+
+    def __call__(self) -> np.ndarray:
+        d, ix = self.cpu.d, self.cpu.ix
+        eef, rot, approach, closing = self._frames()
+        handle = d.site_xpos[ix.handle_site].copy()
+        normal = d.xmat[ix.latch_body].reshape(3, 3) @ np.array([0.0, -1.0, 0.0])
+        goal_rot = self._target_rot(rot, approach, closing, normal)
+        self.t_phase += 1
+        if self.phase == "approach":
+            goal = handle + self.standoff * normal
+            if (
+                np.linalg.norm(goal - eef) < 0.01
+                and np.linalg.norm(_ori_error(goal_rot, rot)) < 0.05
+            ):
+                self._next("insert")
+            action = self._action(eef, rot, goal, goal_rot, -1.0)
+        elif self.phase == "insert":
+            if np.linalg.norm(handle - eef) < 0.008 or self.t_phase > 40:
+                self._next("close")
+            action = self._action(eef, rot, handle, goal_rot, -1.0)
+        elif self.phase == "close":
+            if self.t_phase >= self.close_steps:
+                self._next("pull")
+            action = self._action(eef, rot, handle, goal_rot, 1.0)
+        else:
+            pivot, axis = d.xanchor[self.hinge], d.xaxis[self.hinge]
+            turn = _rot(axis, self.lead)
+            goal = pivot + turn @ (handle - pivot)
+            action = self._action(eef, rot, goal, turn @ goal_rot, 1.0)
+        self.phases.append(self.phase)
+        return action
+
+    def _next(self, phase):
+        self.phase, self.t_phase = phase, 0
+
+
+def run(cpu, door_pos, door_quat, steps=200, **kw):
+    """Reset `cpu`, run the opener; returns (actions [T, 7], stage values [T+1, 3], phases)."""
+    cpu.reset(door_pos, door_quat)
+    opener = ScriptedOpener(cpu, **kw)
+    actions, values = [], [cpu.stage_values()]
+    for _ in range(steps):
+        a = opener()
+        cpu.step(a)
+        actions.append(a)
+        values.append(cpu.stage_values())
+    return np.array(actions), np.array(values), opener.phases

@@ -1,0 +1,78 @@
+"""The Door task (Section 4.2.1): Φ_reach, g_grasp, Φ_pull, Eqs. (4.4)/(4.5), count features.
+
+- Φ_reach = tolerance_potential(|eef - handle centre|, 0.8, 25): eef = robosuite's grip_site,
+  handle centre = the door's `handle` site.
+- g_grasp: some test point on the handle's centre line lies in the convex hull of the finger
+  points (`hull.in_hull`), and the mean of the three proximal (actuated) finger joints is below
+  0.55 rad. Sign convention (checked on the model): a finger joint at 0 is closed, 1.51 open
+  (the fingertips meet near the grip site as q -> 0); grip action +1 drives q toward 0.
+- Φ_pull = tolerance_potential(θ_max - θ, 0.8, 100) with θ the hinge angle and θ_max = 0.4 rad,
+  the hinge's range limit in robosuite's door.xml.
+- Count features (Section 4.2.1): [eef-handle distance, mean proximal finger joint], binned
+  log2 over [2^-5, 2^-3] m and uniformly over [0, 1.51] rad, 10 bins each; ξ = 10, bonus on
+  the grasp option.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from envs.door.hull import in_hull
+from seqsoac_jax.tasks import (
+    FeatureBins,
+    Gate,
+    LogBins,
+    Potential,
+    SequentialTask,
+    UniformBins,
+    tolerance_potential,
+)
+
+SCALE = 0.8
+REACH_MULTIPLIER = 25.0
+PULL_MULTIPLIER = 100.0
+THETA_MAX = 0.4  # rad, the hinge range limit
+GRASP_CLOSED_BELOW = 0.55  # rad, mean proximal finger joint
+COUNT_XI = 10.0
+GRASP_OPTION = 1
+COUNT_BINS = FeatureBins(
+    [LogBins(2**-5, 2**-3, 10, base=2), UniformBins(0.0, 1.51, 10)],
+)
+
+
+def handle_distance(s) -> jax.Array:
+    return jnp.linalg.norm(s["handle"] - s["eef"])
+
+
+def reach_potential(s) -> jax.Array:
+    return tolerance_potential(handle_distance(s), SCALE, REACH_MULTIPLIER)
+
+
+def grasped(s, closed_below: float = GRASP_CLOSED_BELOW) -> jax.Array:
+    inside = jnp.any(in_hull(s["finger_points"], s["handle_points"]))
+    return inside & (jnp.mean(s["finger_joints"]) < closed_below)
+
+
+def make_pull_potential(theta_max: float = THETA_MAX):
+    def pull_potential(s) -> jax.Array:
+        return tolerance_potential(theta_max - s["door_angle"], SCALE, PULL_MULTIPLIER)
+
+    return pull_potential
+
+
+def make_task(
+    closed_below: float = GRASP_CLOSED_BELOW, theta_max: float = THETA_MAX
+) -> SequentialTask:
+    """SequentialTask([Potential reach, Gate grasp, Potential pull]): Eq. (4.4)."""
+    return SequentialTask(
+        [
+            Potential(reach_potential, "reach"),
+            Gate(lambda s: grasped(s, closed_below), "grasp"),
+            Potential(make_pull_potential(theta_max), "pull"),
+        ]
+    )
+
+
+def count_features(s) -> jax.Array:
+    return jnp.stack([handle_distance(s), jnp.mean(s["finger_joints"])])

@@ -1,0 +1,248 @@
+"""Door env (Section 4.2): model, OSC fidelity vs robosuite, hull gate, scripted opener, MJX env.
+
+CPU-MuJoCo tests (model, controller, hull, opener) are fast; the MJX tests share one module-scoped
+BatchedEnv(2) whose reset and step compile once (about 2.5 min on a 2-core CPU; the persistent
+cache in conftest.py makes re-runs fast).
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from envs.door import Door, osc
+from envs.door.cpu import CpuDoor
+from envs.door.hull import in_hull_jit
+from envs.door.model import (
+    ARM_INIT_QPOS,
+    ModelIndex,
+    export_model,
+    load_model,
+    set_door_pose,
+    set_door_pose_mujoco,
+)
+from envs.door.scripted import run as run_opener
+from envs.wrappers import BatchedEnv
+
+FIXTURE = os.path.join(os.path.dirname(__file__), "fixtures", "door_osc.npz")
+YAW = -np.pi / 2 - 0.1
+DOOR_POS, DOOR_QUAT = (
+    np.array([-0.12, -0.35, 1.1]),
+    np.array([np.cos(YAW / 2), 0, 0, np.sin(YAW / 2)]),
+)
+
+
+@pytest.fixture(scope="module")
+def cpu():
+    return CpuDoor()
+
+
+# --- model ---------------------------------------------------------------------------------------
+
+
+def test_collision_geometry_is_primitive_and_filtered():
+    m = load_model()
+    colliding = (m.geom_contype > 0) | (m.geom_conaffinity > 0)
+    assert colliding.sum() == 15
+    assert not np.any(m.geom_type[colliding] == mujoco.mjtGeom.mjGEOM_MESH)
+    assert not np.any(m.geom_type[colliding] == mujoco.mjtGeom.mjGEOM_CYLINDER)
+    assert m.opt.density == 0 and m.opt.viscosity == 0 and m.opt.timestep == 0.005
+    # no robot-robot and no door-door pair can form
+    ct, ca = m.geom_contype[colliding], m.geom_conaffinity[colliding]
+    pairs = (ct[:, None] & ca[None]) | (ca[:, None] & ct[None])
+    robot = ct > 0
+    assert not pairs[np.ix_(robot, robot)].any() and not pairs[np.ix_(~robot, ~robot)].any()
+    latch = load_model(latch=True)
+    assert mujoco.mj_name2id(latch, mujoco.mjtObj.mjOBJ_JOINT, "door_latch_joint") >= 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "door_latch_joint") < 0
+
+
+def test_door_pose_is_state_and_the_frame_is_rigid(cpu):
+    """The sampled pose lives in qpos + mocap (one model for all envs); the weld holds the door
+    frame within microns under a 50 N pull on the handle while the hinge swings."""
+    m, d, ix = cpu.m, cpu.d, cpu.ix
+    cpu.reset(DOOR_POS, DOOR_QUAT)
+    np.testing.assert_allclose(d.xpos[ix.door_root], DOOR_POS, atol=1e-9)
+    np.testing.assert_allclose(np.abs(d.xquat[ix.door_root] @ DOOR_QUAT), 1.0, atol=1e-9)
+    normal = d.xmat[ix.latch_body].reshape(3, 3) @ np.array([0.0, -1.0, 0.0])
+    d.xfrc_applied[ix.latch_body, :3] = 50.0 * normal
+    moved = 0.0
+    for _ in range(200):
+        mujoco.mj_step(m, d)
+        moved = max(moved, np.linalg.norm(d.xpos[ix.door_root] - DOOR_POS))
+    d.xfrc_applied[:] = 0.0
+    assert d.qpos[ix.hinge_qpos] > 0.3  # the door swung open
+    assert moved < 1e-4, moved
+
+
+def test_export_loads_without_robosuite_assets(tmp_path):
+    paths = export_model(str(tmp_path))
+    assert len(paths) == 2
+    exported = load_model(model_dir=str(tmp_path))
+    composed = load_model()
+    assert exported.nq == composed.nq and exported.ngeom == composed.ngeom
+    np.testing.assert_allclose(exported.geom_size, composed.geom_size, atol=1e-6)
+    size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(tmp_path) for f in fs)
+    assert size < 20e6
+
+
+# --- controller ----------------------------------------------------------------------------------
+
+
+def test_osc_torques_match_robosuite_fixture(cpu):
+    """JAX OSC_POSE vs robosuite 1.5's own torques (benchmarks/door_reference.py fixtures)."""
+    f = np.load(FIXTURE)
+    m, d, ix = cpu.m, cpu.d, cpu.ix
+    errors, unsaturated = [], 0
+    for i in range(len(f["action"])):
+        mujoco.mj_resetData(m, d)
+        set_door_pose_mujoco(m, d, ix, f["door_pos"][i], f["door_quat"][i])
+        d.qpos[ix.arm_qpos], d.qvel[ix.arm_dof] = f["arm_qpos"][i], f["arm_qvel"][i]
+        d.qpos[ix.gripper_qpos], d.qvel[ix.gripper_dof] = f["gripper_qpos"][i], f["gripper_qvel"][i]
+        d.qpos[ix.hinge_qpos] = f["hinge"][i, 0]
+        mujoco.mj_forward(m, d)
+        rot = d.site_xmat[ix.eef_site].reshape(3, 3)
+        goal = cpu._goal(f["action"][i], d.site_xpos[ix.eef_site], rot)
+        tau = np.asarray(cpu._torques(osc.arm_state_mujoco(m, d, ix), *goal, f["posture"][i]))
+        errors.append(np.abs(tau - f["torques"][i]).max())
+        unsaturated += np.sum(np.abs(f["torques"][i]) < 0.99 * cpu.high)
+    assert unsaturated > 20  # the fixture exercises the unclipped law, not only the limits
+    assert max(errors) < 2e-3, max(errors)
+
+
+def test_osc_holds_and_moves(cpu):
+    cpu.reset(DOOR_POS, DOOR_QUAT)
+    e0 = cpu.d.site_xpos[cpu.ix.eef_site].copy()
+    for _ in range(10):
+        cpu.step(np.zeros(7))
+    assert np.linalg.norm(cpu.d.site_xpos[cpu.ix.eef_site] - e0) < 1e-3
+    for _ in range(10):
+        cpu.step(np.array([0, 0, 1.0, 0, 0, 0, 0]))
+    dz = cpu.d.site_xpos[cpu.ix.eef_site] - e0
+    assert dz[2] > 0.05 and abs(dz[0]) < 0.02
+
+
+def test_axis_angle_matches_scipy():
+    from scipy.spatial.transform import Rotation
+
+    v = np.array([0.3, -0.2, 0.4])
+    np.testing.assert_allclose(osc.axis_angle_to_matrix(jnp.asarray(v)),
+                               Rotation.from_rotvec(v).as_matrix(), atol=1e-6)  # fmt: skip
+
+
+# --- grasp gate ----------------------------------------------------------------------------------
+
+
+def test_in_hull_matches_delaunay():
+    from scipy.spatial import Delaunay
+
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        pts = rng.normal(size=(9, 3))
+        queries = rng.normal(size=(200, 3)) * 0.6
+        want = Delaunay(pts).find_simplex(queries) >= 0
+        got = np.asarray(in_hull_jit(jnp.asarray(pts, jnp.float32), jnp.asarray(queries)))
+        assert 20 < want.sum() < 180
+        assert (got == want).mean() > 0.99  # boundary points may differ by rounding
+
+
+# --- scripted opener -----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def opened(cpu):
+    return run_opener(cpu, DOOR_POS, DOOR_QUAT, steps=150)
+
+
+def test_scripted_opener_opens_the_door(cpu, opened):
+    _, values, phases = opened
+    phi = values[:, 0] + values[:, 1] * values[:, 2]
+    assert phi.max() > 100.0
+    assert values[:, 1].max() == 1.0  # g_grasp fires
+    assert values[1:, 1][np.array(phases) == "approach"].max() == 0.0
+    assert values[:, 2].max() > 90.0  # the door swung open
+
+
+# --- the MJX env ---------------------------------------------------------------------------------
+# One mjx.Model serves the whole batch (the door pose is in mjx.Data), so BatchedEnv(2)'s jit
+# reset + step compile in about 2.5 min on the 2-core CPU (docs/door.md); DOOR_MJX_TESTS=0 skips.
+mjx_tests = pytest.mark.skipif(
+    os.environ.get("DOOR_MJX_TESTS") == "0", reason="DOOR_MJX_TESTS=0 (slow MJX compile)"
+)
+
+
+@pytest.fixture(scope="module")
+def batched():
+    env = Door()
+    benv = BatchedEnv(env, 2)
+    return env, benv, jax.jit(benv.reset), jax.jit(benv.step)
+
+
+def test_spec(batched):
+    env = batched[0]
+    assert env.observation_size == 53 and env.action_size == 7
+    assert [o.name for o in env.options] == ["reach", "grasp", "pull"]
+    assert env.options[1].learned_dims == ()
+    assert env.count_bins.num_cells == 100 and env.count_xi == 10.0 and env.bonus_option == 1
+    with pytest.raises(ValueError, match="unknown Door settings"):
+        Door(nope=1)
+
+
+@mjx_tests
+def test_mjx_rollout(batched, opened):
+    env, _, reset, step = batched
+    s0 = reset(jax.random.PRNGKey(0))
+    again = reset(jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(s0.obs, again.obs)  # determinism
+    assert s0.obs.shape == (2, 53)
+    assert not np.allclose(s0.obs[0], s0.obs[1])  # each env samples its own door and arm
+    struct0 = jax.tree.structure(s0)
+
+    # env 0 replays the CPU opener's first actions from the same (noise-free) initial state
+    ix, data = env.ix, s0.data
+    data = set_door_pose(ix, data, DOOR_POS, DOOR_QUAT)
+    data = data.replace(
+        qpos=data.qpos.at[:, ix.arm_qpos].set(jnp.asarray(ARM_INIT_QPOS, data.qpos.dtype)),
+    )
+    data = jax.vmap(lambda d: mjx.kinematics(env.mjx_model, d))(data)
+    posture = jnp.tile(jnp.asarray(ARM_INIT_QPOS, jnp.float32), (2, 1))
+    state = s0.replace(data=data, info=dict(s0.info, posture=posture))
+    actions, values, _ = opened
+    rng = np.random.default_rng(0)
+    for t in range(3):  # about 14 s per batched step on the 2-core CPU (docs/door.md)
+        a = np.stack([actions[t], rng.uniform(-1, 1, 7)]).astype(np.float32)
+        state = step(state, jnp.asarray(a))
+        assert jax.tree.structure(state) == struct0
+        assert not np.isnan(np.asarray(state.obs)).any()
+        # the weld holds each door at its own sampled pose
+        door = np.asarray(state.data.xpos[:, ix.door_root])
+        np.testing.assert_allclose(door, np.asarray(state.data.mocap_pos[:, 0]), atol=1e-4)
+        np.testing.assert_allclose(
+            state.info["stage_values"][0], values[t + 1], rtol=0.02, atol=0.2
+        )
+    assert set(state.metrics) >= {"task_potential", "reach", "grasp", "pull", "door_angle"}
+    assert state.info["count_cell"].dtype == jnp.int32
+
+
+@mjx_tests
+def test_render_batch_of_one(batched):
+    from envs.door.render import render
+
+    env, _, reset, _ = batched
+    s = reset(jax.random.PRNGKey(1))
+    try:
+        frames = render(env, jax.tree.map(lambda x: x[:1], s.data), height=48, width=64)
+    except Exception as e:  # no GL on this machine
+        pytest.skip(f"no rendering backend: {e}")
+    assert frames.shape == (1, 48, 64, 3) and frames.std() > 0
+
+
+def test_model_index_names():
+    ix = ModelIndex.from_model(load_model())
+    assert len(ix.arm_qpos) == 7 and len(ix.gripper_qpos) == 6 and ix.eef_site >= 0
