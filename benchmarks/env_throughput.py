@@ -1,4 +1,4 @@
-"""Env steps per second of bring_ball: MJX (`fast`, `fidelity`) vs dm_control on the CPU.
+"""Env steps per second of bring_ball (or `--env door`): MJX configs vs dm_control on the CPU.
 
 MJX: `BatchedEnv(BringBall(physics=...), N).step` with uniform random actions under `jax.jit` +
 `lax.scan`, per num_envs. Each figure times one scan of `--steps` steps after a warm-up scan
@@ -33,12 +33,14 @@ DEFAULT_NUM_ENVS = (256, 1024, 4096, 16384)
 RESULTS = pathlib.Path(__file__).with_name("results.jsonl")
 
 
-def mjx_steps_per_second(physics: str, num_envs: int, steps: int, model_dir: str | None) -> float:
+def mjx_steps_per_second(
+    physics: str, num_envs: int, steps: int, model_dir: str | None, env_name: str = "bring_ball"
+) -> float:
     """Env steps/s of one timed scan of `steps` batched steps (after an equal warm-up scan)."""
-    from envs.bring_ball import BringBall
+    import envs
     from envs.wrappers import BatchedEnv
 
-    env = BatchedEnv(BringBall(physics=physics, model_dir=model_dir), num_envs)
+    env = BatchedEnv(envs.make(env_name, physics=physics, model_dir=model_dir), num_envs)
 
     @jax.jit
     def run(state, key):
@@ -111,6 +113,7 @@ def record(rows: list[dict], out: pathlib.Path | None) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="bring_ball", choices=["bring_ball", "door"])
     parser.add_argument("--num-envs", type=int, nargs="+", default=list(DEFAULT_NUM_ENVS))
     parser.add_argument("--configs", nargs="*", default=["fast", "fidelity"], help="none: skip MJX")
     parser.add_argument("--steps", type=int, default=500, help="steps per timed scan")
@@ -123,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
 
     base = {
         "benchmark": "env_throughput",
-        "env": "bring_ball",
+        "env": args.env,
         "device": device_name(),
         "date": datetime.date.today().isoformat(),
         "commit": git_commit(),
@@ -132,11 +135,13 @@ def main(argv: list[str] | None = None) -> None:
     rows = []
     for physics in args.configs:
         for n in args.num_envs:
-            value = mjx_steps_per_second(physics, n, args.steps, args.model_dir)
+            value = mjx_steps_per_second(physics, n, args.steps, args.model_dir, args.env)
             rows.append({**base, "config": physics, "num_envs": n, "value": value})
             print(f"{physics} num_envs={n}: {value:,.0f} env steps/s", flush=True)
 
-    if args.dm_control_steps > 0 and importlib.util.find_spec("dm_control") is not None:
+    if args.env != "bring_ball":
+        pass  # the robosuite reference is benchmarks/door_reference.py
+    elif args.dm_control_steps > 0 and importlib.util.find_spec("dm_control") is not None:
         cpu = cpu_name()
         for procs, name in ((1, "dm_control-1proc"), (args.dm_control_procs, "dm_control-Nproc")):
             value = dm_control_steps_per_second(procs, args.dm_control_steps)
