@@ -163,14 +163,10 @@ def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str
             raise SystemExit(f"error: no checkpoint in {run_dir!r} to resume from")
         with open(os.path.join(ckpt, checkpoint.META)) as f:
             saved = json.load(f)["config"]
-        if saved != json.loads(config_json):
-            diff = sorted(
-                k
-                for k in set(saved) | set(json.loads(config_json))
-                if saved.get(k) != json.loads(config_json).get(k)
-            )
+        diff = checkpoint.config_differences(saved, json.loads(config_json))
+        if diff:
             raise SystemExit(
-                f"error: {run_dir!r} was written by another config (sections {diff} differ)"
+                f"error: {run_dir!r} was written by another config (differs in: {', '.join(diff)})"
             )
     else:
         stamp = time.strftime("%Y%m%d-%H%M%S")

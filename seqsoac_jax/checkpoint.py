@@ -46,18 +46,27 @@ def save(run_dir: str, chunk: int, state: Any, config_json: str) -> str:
     return path
 
 
+# A resumed run may go on for longer than it was first asked to: the horizon does not change what
+# the state means.
+EXTENDABLE = ("TrainConfig.total_steps",)
+
+
+def config_differences(saved: dict, now: dict) -> list[str]:
+    """`section.field` names whose values differ, apart from the EXTENDABLE ones."""
+    return sorted(
+        f"{sec}.{k}"
+        for sec in set(saved) | set(now)
+        for k in set(saved.get(sec, {})) | set(now.get(sec, {}))
+        if saved.get(sec, {}).get(k) != now.get(sec, {}).get(k) and f"{sec}.{k}" not in EXTENDABLE
+    )
+
+
 def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
     """Restore a checkpoint into the structure of `like`; refuse one of another config."""
     with open(os.path.join(path, META)) as f:
         meta = json.load(f)
-    if meta["config"] != json.loads(config_json):
-        saved, now = meta["config"], json.loads(config_json)
-        diff = sorted(
-            f"{sec}.{k}"
-            for sec in set(saved) | set(now)
-            for k in set(saved.get(sec, {})) | set(now.get(sec, {}))
-            if saved.get(sec, {}).get(k) != now.get(sec, {}).get(k)
-        )
+    diff = config_differences(meta["config"], json.loads(config_json))
+    if diff:
         raise ValueError(
             f"checkpoint {path} was written by another config (differs in: {', '.join(diff)})"
         )

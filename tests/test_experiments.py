@@ -45,9 +45,16 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     assert len(rows) == 2 and rows[-1]["env_steps"] == 160
     assert len(rows[-1]["train/max_task_potential/per_seed"]) == 2
 
-    # Resume with a longer horizon: refused (another config) ...
-    with pytest.raises(SystemExit, match="another config"):
-        run_main([*common, "--total-steps", "320", "--resume", run], monkeypatch)
+    # Resume with another agent config: refused, naming the field ...
+    with pytest.raises(SystemExit, match=r"AgentConfig\.gamma"):
+        run_main(
+            [*common, "--total-steps", "160", "--resume", run, "--override", "gamma=0.9"],
+            monkeypatch,
+        )
+    # ... with a longer horizon: goes on from the last checkpoint.
+    assert run_main([*common, "--total-steps", "320", "--resume", run], monkeypatch) == run
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["env_steps"] for r in rows] == [80, 160, 240, 320]
 
     summary = evaluate.main([run, "--video", "--episodes", "2"])
     assert 0.0 <= summary["eval/partition_score"] <= 1.0
