@@ -100,14 +100,18 @@ def dm_control_steps_per_second(num_procs: int, steps: int) -> float:
     return sum(n for n, _ in outs) / max(t for _, t in outs)
 
 
+def append(row: dict, out: pathlib.Path | None) -> None:
+    """Write one figure as soon as it is measured, so a run cut short keeps what it measured."""
+    if out is not None:
+        with out.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+
+
 def record(rows: list[dict], out: pathlib.Path | None) -> None:
     print(f"\n{'config':<18}{'num_envs':>10}{'env steps/s':>16}   device")
     for r in rows:
         print(f"{r['config']:<18}{r['num_envs']:>10}{r['value']:>16,.0f}   {r['device']}")
     if out is not None:
-        with out.open("a") as f:
-            for r in rows:
-                f.write(json.dumps(r) + "\n")
         print(f"\nappended {len(rows)} lines to {out}")
 
 
@@ -137,6 +141,7 @@ def main(argv: list[str] | None = None) -> None:
         for n in args.num_envs:
             value = mjx_steps_per_second(physics, n, args.steps, args.model_dir, args.env)
             rows.append({**base, "config": physics, "num_envs": n, "value": value})
+            append(rows[-1], None if args.no_record else args.out)
             print(f"{physics} num_envs={n}: {value:,.0f} env steps/s", flush=True)
 
     if args.env != "bring_ball":
@@ -146,6 +151,7 @@ def main(argv: list[str] | None = None) -> None:
         for procs, name in ((1, "dm_control-1proc"), (args.dm_control_procs, "dm_control-Nproc")):
             value = dm_control_steps_per_second(procs, args.dm_control_steps)
             rows.append({**base, "config": name, "num_envs": procs, "value": value, "device": cpu})
+            append(rows[-1], None if args.no_record else args.out)
     elif args.dm_control_steps > 0:
         print("dm_control is not installed: skipping the dm_control comparison")
     record(rows, None if args.no_record else args.out)
