@@ -30,7 +30,9 @@ import numpy as np
 from benchmarks.record import cpu_name, device_name, git_commit
 
 DEFAULT_NUM_ENVS = (256, 1024, 4096, 16384)
-RESULTS = pathlib.Path(__file__).with_name("results.jsonl")
+RESULTS = pathlib.Path(
+    os.environ.get("SEQSOAC_RESULTS", pathlib.Path(__file__).with_name("results.jsonl"))
+)
 
 
 def mjx_steps_per_second(

@@ -5,6 +5,11 @@ i.i.d. uniform action sequence in [-1, 1]^5, the trajectories of the arm joint a
 gripper joint angles and the ball position (x, z) are compared step by step.
 
     python -m envs.bring_ball.fidelity --num-envs 8 --steps 100     # prints the table
+
+`--grasp N` also runs the scripted controller (`scripted.py`) from N reset states with the ball
+at rest, in MJX, under each named physics config, and reports its success rate (Φ_task > 100
+within the episode) and the most contacts within margin at once (what a `max_contact_points`
+cap must leave room for; counted on configs without a cap).
 """
 
 from __future__ import annotations
@@ -39,6 +44,49 @@ def mjx_rollout(env: BringBall, keys: jax.Array, actions: jax.Array) -> np.ndarr
         return jnp.concatenate([state.data.qpos[None], qpos])
 
     return np.asarray(jax.jit(run)(keys, actions))
+
+
+def scripted_rollout(
+    env: BringBall, keys: jax.Array, steps: int, scripted: bool = True
+) -> dict[str, np.ndarray]:
+    """From `reset(keys)`, under the scripted controller (or uniform random actions): per env
+    the max Φ_task and the most contacts within margin at once."""
+    from envs.bring_ball.scripted import scripted_action
+
+    def run(keys):
+        state = jax.vmap(env.reset)(keys)
+
+        def body(s, k):
+            if scripted:
+                a = jax.vmap(lambda st: scripted_action(env, st))(s)
+            else:
+                a = jax.random.uniform(k, (keys.shape[0], 5), minval=-1.0, maxval=1.0)
+            s = jax.vmap(env.step)(s, a)
+            c = s.data._impl.contact
+            active = (c.dist < c.includemargin).sum(-1)
+            return s, (s.metrics["task_potential"], active)
+
+        ks = jax.random.split(jax.random.fold_in(keys[0], 1), steps)
+        _, (phi, active) = jax.lax.scan(body, state, ks)
+        return {"max_phi": phi.max(0), "max_active_contacts": active.max(0)}
+
+    return jax.tree.map(np.asarray, jax.jit(run)(keys))
+
+
+def grasp_table(physics: list[str], num_envs: int, steps: int, seed: int, model_dir) -> None:
+    """Print the scripted controller's success rate and peak contact count per config."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), num_envs)
+    for name in physics:
+        env = BringBall(physics=name, model_dir=model_dir, ball_speed=0.0)
+        out = scripted_rollout(env, keys, steps)
+        rand = scripted_rollout(env, keys, steps, scripted=False)
+        ok = int((out["max_phi"] > 100.0).sum())
+        print(
+            f"{name:<24} scripted success {ok}/{num_envs}; peak contacts within margin: "
+            f"scripted {out['max_active_contacts'].max()}, "
+            f"random actions {rand['max_active_contacts'].max()}",
+            flush=True,
+        )
 
 
 def cpu_rollout(m: mujoco.MjModel, data0: dict[str, np.ndarray], actions: np.ndarray):
@@ -83,7 +131,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--ball-speed", type=float, default=5.0)
     parser.add_argument("--model-dir", default=None)
     parser.add_argument("--cpu-envs", type=int, default=4, help="envs also run on CPU MuJoCo")
+    parser.add_argument("--grasp", type=int, default=0, help="scripted-grasp reset states")
+    parser.add_argument("--grasp-steps", type=int, default=450)
+    parser.add_argument("--physics", nargs="+", default=["fidelity", "fast"], help="for --grasp")
     args = parser.parse_args(argv)
+    if args.grasp:
+        grasp_table(args.physics, args.grasp, args.grasp_steps, args.seed, args.model_dir)
+        return
 
     kw = dict(model_dir=args.model_dir, ball_speed=args.ball_speed)
     fid, fast = BringBall(physics="fidelity", **kw), BringBall(physics="fast", **kw)

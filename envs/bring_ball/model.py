@@ -72,6 +72,14 @@ class PhysicsConfig:
     iterations: int | None = None
     ls_iterations: int | None = None
     prune_contacts: bool = False
+    cone: str | None = None  # "pyramidal" or "elliptic"
+    max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
+
+    def __post_init__(self):
+        if self.cone not in (None, "pyramidal", "elliptic"):
+            raise ValueError(f"physics {self.name!r}: cone must be pyramidal or elliptic")
+        if self.max_contact_points is not None and self.max_contact_points < 1:
+            raise ValueError(f"physics {self.name!r}: max_contact_points must be >= 1")
 
 
 PHYSICS: dict[str, PhysicsConfig] = {
@@ -80,6 +88,13 @@ PHYSICS: dict[str, PhysicsConfig] = {
         "fast", timestep=0.0025, iterations=10, ls_iterations=10, prune_contacts=True
     ),
 }
+
+
+def register_physics(cfg: PhysicsConfig) -> None:
+    """Add a named config (benchmarks sweep variants this way); names are never overwritten."""
+    if cfg.name in PHYSICS and PHYSICS[cfg.name] != cfg:
+        raise ValueError(f"physics {cfg.name!r} exists with other settings")
+    PHYSICS[cfg.name] = cfg
 
 
 def physics_config(name: str) -> PhysicsConfig:
@@ -153,15 +168,25 @@ def load_model(
     """
     cfg = physics_config(physics)
     if model_dir is not None:
-        m = mujoco.MjModel.from_xml_path(str(pathlib.Path(model_dir) / XML_NAME))
+        folder = pathlib.Path(model_dir)
+        xml = (folder / XML_NAME).read_text()
+        assets = {f"./{name}": (folder / name).read_bytes() for name in _INCLUDES}
     else:
-        m = mujoco.MjModel.from_xml_string(*bring_ball_xml())
+        xml, assets = bring_ball_xml()
+    if cfg.max_contact_points is not None:
+        # Read by MJX's collision driver: after all pair tests, only the nearest contacts
+        # enter the constraint solver (whose cost grows with the number of rows).
+        numeric = f'<numeric name="max_contact_points" data="{cfg.max_contact_points}"/>'
+        xml = xml.replace("</mujoco>", f"<custom>{numeric}</custom></mujoco>")
+    m = mujoco.MjModel.from_xml_string(xml, assets)
     if cfg.timestep is not None:
         m.opt.timestep = cfg.timestep
     if cfg.iterations is not None:
         m.opt.iterations = cfg.iterations
     if cfg.ls_iterations is not None:
         m.opt.ls_iterations = cfg.ls_iterations
+    if cfg.cone is not None:
+        m.opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{cfg.cone.upper()}")
     if cfg.prune_contacts:
         _prune_contacts(m)
     n_substeps(m)  # validates the timestep
