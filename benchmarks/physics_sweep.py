@@ -1,15 +1,16 @@
 """What each MJX physics option costs on bring_ball: env steps/s per variant, side by side.
 
-Each variant is `fast` or `fidelity` (envs/bring_ball/model.py) with one change set; all are timed
-by `env_throughput.mjx_steps_per_second` (the full env step, random actions) in one process, so
-the ratios between them are like for like. The variants:
+Each variant is `fast` or `fidelity` (envs/bring_ball/model.py) with some settings changed; all
+are timed by `env_throughput.mjx_steps_per_second` (the full env step, random actions) in one
+process, so the ratios between them are like for like. The variants:
 
-- `cone=pyramidal`: MJX's Newton solver with elliptic cones builds a per-contact cone Hessian;
-  pyramidal cones have more rows (2·(condim-1) per contact) but only scalar constraints.
-- `cap=K` (`max_contact_points`): MJX tests every pair but passes only the K nearest contacts
-  to the solver. Exact while at most K contacts are within margin at once
-  (`python -m envs.bring_ball.fidelity --grasp N` counts them).
-- `it=I/L`: Newton iterations / line-search iterations.
+- `elliptic` (dm_control's cone; `fast` uses pyramidal): MJX's Newton solver with elliptic
+  cones builds a per-contact cone Hessian; pyramidal cones have more rows (2·(condim-1) per
+  contact) but only scalar constraints.
+- `capK` / `uncapped` (`max_contact_points`; `fast` keeps 16): MJX tests every pair but passes
+  only the K nearest contacts to the solver. Exact while at most K contacts are within margin at
+  once (`python -m envs.bring_ball.fidelity --grasp N` counts them).
+- `itI/L`: Newton iterations / line-search iterations (`fast`: 10/10).
 
     python -m benchmarks.physics_sweep --model-dir exported_models/bring_ball --num-envs 4096
 
@@ -29,15 +30,11 @@ from envs.bring_ball.model import PHYSICS, register_physics
 
 VARIANTS = {
     "fast": {},
-    "fast+cap16": {"max_contact_points": 16},
-    "fast+pyramidal": {"cone": "pyramidal"},
-    "fast+pyramidal+cap16": {"cone": "pyramidal", "max_contact_points": 16},
-    "fast+pyramidal+cap16+it5/5": {
-        "cone": "pyramidal",
-        "max_contact_points": 16,
-        "iterations": 5,
-        "ls_iterations": 5,
-    },
+    "fast+elliptic+uncapped": {"cone": "elliptic", "max_contact_points": None},  # `fast` before
+    "fast+elliptic": {"cone": "elliptic"},
+    "fast+uncapped": {"max_contact_points": None},
+    "fast+cap8": {"max_contact_points": 8},
+    "fast+it5/5": {"iterations": 5, "ls_iterations": 5},
     "fidelity": {},
     "fidelity+cap24": {"max_contact_points": 24},
 }

@@ -24,7 +24,13 @@ Two physics configs (`PHYSICS`), picked by name:
   raises a solref time constant below 2·timestep to 2·timestep, so the XML's 0.005 s contacts,
   joint limits and finger coupling would turn twice as soft (the open gripper then overshoots
   its joint limit by 0.26 rad instead of 0.07). Not 4 iterations: a scripted grasp then fails
-  more often (docs/bring_ball.md). The measured deviation from `fidelity` is there too.
+  more often (docs/bring_ball.md). Pyramidal friction cones (MuJoCo's default; dm_control picks
+  elliptic), and MJX's `max_contact_points` cap of 16: every pair is still tested, but only the
+  16 nearest of the 81 candidate contacts enter the solver (nefc 72 instead of 251). Exact as
+  long as no more than 16 contacts are within margin at once; scripted grasps and random
+  flailing reach 8 (`python -m envs.bring_ball.fidelity --grasp N`). On the CPU the two cut the
+  physics step's time 6× (benchmarks/physics_sweep.py measures it per variant). The measured
+  deviation from `fidelity` is in docs/bring_ball.md.
 """
 
 from __future__ import annotations
@@ -85,7 +91,13 @@ class PhysicsConfig:
 PHYSICS: dict[str, PhysicsConfig] = {
     "fidelity": PhysicsConfig("fidelity"),
     "fast": PhysicsConfig(
-        "fast", timestep=0.0025, iterations=10, ls_iterations=10, prune_contacts=True
+        "fast",
+        timestep=0.0025,
+        iterations=10,
+        ls_iterations=10,
+        prune_contacts=True,
+        cone="pyramidal",
+        max_contact_points=16,
     ),
 }
 

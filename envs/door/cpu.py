@@ -41,7 +41,7 @@ class CpuDoor:
         self.d = mujoco.MjData(self.m)
         self.ix = ModelIndex.from_model(self.m)
         self.geometry = GraspGeometry(self.m, self.ix)
-        self.n_substeps = physics_config(physics)[1]
+        self.n_substeps = physics_config(physics).substeps
         ix = self.ix
         self.low = self.m.actuator_ctrlrange[ix.arm_actuators, 0]
         self.high = self.m.actuator_ctrlrange[ix.arm_actuators, 1]

@@ -57,7 +57,7 @@ class Door(Env):
         if unknown:
             raise ValueError(f"unknown Door settings {unknown}; valid: {sorted(fields)}")
         cfg = dataclasses.replace(base, **overrides)
-        _, self.n_substeps = physics_config(cfg.physics)
+        self.n_substeps = physics_config(cfg.physics).substeps
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")
         self.config = cfg

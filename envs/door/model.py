@@ -65,16 +65,34 @@ DOOR_ROOT_ARMATURE = 10.0
 HAND, ARM, LATCH = 2, 4, 8
 VISUAL_GROUP, COLLISION_GROUP = 1, 3
 
+
+@dataclasses.dataclass(frozen=True)
+class DoorPhysics:
+    """Timestep, physics steps per action and solver options; `None` keeps robosuite's."""
+
+    timestep: float
+    substeps: int
+    iterations: int | None = None
+    ls_iterations: int | None = None
+    cone: str | None = None  # "pyramidal" or "elliptic" (robosuite's)
+    max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
+
+
 PHYSICS = {
-    # timestep, substeps per action: "fast" = the thesis's 10 controller outputs per action at
-    # robosuite's 20 Hz control; "robosuite" = robosuite's own 0.002 s x 25.
-    "fast": (0.005, 10),
-    "robosuite": (0.002, 25),
+    # "thesis": the thesis's 10 controller outputs per action at robosuite's 20 Hz control, with
+    # robosuite's solver options (Newton, elliptic cones, 100 / 50 iterations, impratio 20).
+    "thesis": DoorPhysics(0.005, 10),
+    # "fast": the same rate, tuned for MJX: pyramidal cones, 10 / 10 iterations, and the solver
+    # sees only the 12 nearest contacts of the 26 pairs (docs/door.md measures the difference).
+    "fast": DoorPhysics(0.005, 10, 10, 10, "pyramidal", 12),
+    # "robosuite": robosuite's own 0.002 s x 25.
+    "robosuite": DoorPhysics(0.002, 25),
 }
+
 MODEL_FILE = "door.xml"
 
 
-def physics_config(physics: str) -> tuple[float, int]:
+def physics_config(physics: str) -> DoorPhysics:
     if physics not in PHYSICS:
         raise ValueError(f"unknown physics {physics!r}; valid: {sorted(PHYSICS)}")
     return PHYSICS[physics]
@@ -301,8 +319,23 @@ def _fit_capsules(spec: mujoco.MjSpec) -> None:
 
 
 def finish(model: mujoco.MjModel, physics: str) -> mujoco.MjModel:
-    model.opt.timestep = physics_config(physics)[0]
+    cfg = physics_config(physics)
+    model.opt.timestep = cfg.timestep
+    if cfg.iterations is not None:
+        model.opt.iterations = cfg.iterations
+    if cfg.ls_iterations is not None:
+        model.opt.ls_iterations = cfg.ls_iterations
+    if cfg.cone is not None:
+        model.opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{cfg.cone.upper()}")
     return model
+
+
+def _with_contact_cap(spec: mujoco.MjSpec, physics: str) -> mujoco.MjSpec:
+    """Add MJX's `max_contact_points` numeric (read by its collision driver) if configured."""
+    cap = physics_config(physics).max_contact_points
+    if cap is not None:
+        spec.add_numeric(name="max_contact_points", data=[float(cap)])
+    return spec
 
 
 def load_model(physics: str = "fast", model_dir: str | None = None, latch: bool = False):
@@ -312,10 +345,10 @@ def load_model(physics: str = "fast", model_dir: str | None = None, latch: bool 
         path = os.path.join(model_dir, _file_name(latch))
         if not os.path.exists(path):
             raise FileNotFoundError(f"{path} not found; export it with python -m envs.door.model")
-        model = mujoco.MjModel.from_xml_path(path)
+        spec = mujoco.MjSpec.from_file(path)
     else:
-        model = compose(latch).compile()
-    return finish(model, physics)
+        spec = compose(latch)
+    return finish(_with_contact_cap(spec, physics).compile(), physics)
 
 
 def _file_name(latch: bool) -> str:
