@@ -72,6 +72,8 @@ def _make_rollout(env, batched, steps):
                 subtask_rewards=s.info["subtask_rewards"], stage_values=s.info["stage_values"],
                 count_cell=s.info["count_cell"],
             )  # fmt: skip
+            c = s.data._impl.contact  # the contacts the solver saw (fast: the nearest 16)
+            out["contact_slack"] = (c.dist - c.includemargin).max(-1)
             return s, out
 
         return jax.lax.scan(body, state, jax.random.split(key, steps))
@@ -323,6 +325,14 @@ def test_rollout_is_finite_and_keeps_its_structure(rollout, resets):
         assert np.all(np.isfinite(traj[k])), k
     assert traj["obs"].shape == (T_ROLL, N_ROLL, 44)
     np.testing.assert_array_equal(traj["done"], 0.0)  # no terminal states before the limit
+
+
+def test_contact_cap_never_drops_a_touching_contact(fast, rollout):
+    """`fast` passes only the 16 nearest contacts to the solver: exact while one of them (the
+    farthest) is still outside its margin, so no contact within margin was left out."""
+    assert fast.mj_model.nnumeric == 1  # the cap is set
+    _, traj = rollout
+    assert traj["contact_slack"].min() > 0.0, traj["contact_slack"].min()
 
 
 def test_reward_identity(rollout):
