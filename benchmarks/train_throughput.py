@@ -13,29 +13,18 @@ figure is printed and appended as one JSON line to `benchmarks/results.jsonl`.
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import envs
 from benchmarks.record import append_result, device_name
 from seqsoac_jax import distributed
 from seqsoac_jax.config import TrainConfig
 from seqsoac_jax.presets import preset
 from seqsoac_jax.train import Learner
-
-
-def make_env(name: str, physics: str, model_dir: str | None):
-    import envs
-
-    if name == "switches":
-        return envs.make("switches")  # no physics options
-    kwargs = {"physics": physics}
-    if model_dir:
-        kwargs["model_dir"] = model_dir
-    return envs.make(name, **kwargs)
 
 
 def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks, preset_name):
@@ -104,7 +93,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="switches")
     p.add_argument("--physics", default="fast")
-    p.add_argument("--model-dir", default=os.environ.get("SEQSOAC_MODEL_DIR"))
+    p.add_argument("--models", default=None, help="exported models (envs.make_simulated)")
     p.add_argument("--num-envs", type=int, nargs="+", default=[256, 1024, 4096])
     p.add_argument("--agents", nargs="+", default=["options-chain", "option-critic", "sac"])
     p.add_argument("--batch-size", type=int, default=4096)
@@ -114,7 +103,7 @@ def main():
     p.add_argument("--no-record", action="store_true")
     a = p.parse_args()
 
-    env = make_env(a.env, a.physics, a.model_dir)
+    env = envs.make_simulated(a.env, a.physics, a.models)
     device = device_name()
     print(f"device: {device}")
     print(

@@ -2,6 +2,12 @@
 
 `REGISTRY` maps a name to a factory `(**overrides) -> Env`; factories import their env lazily,
 so importing `envs` stays cheap and an env's dependencies load only when it is made.
+
+`make_simulated(name, physics, models)` is what commands call: MuJoCo envs take a physics config
+and read their model from `models/<name>` (a folder of exported models, as
+`python -m envs.bring_ball.model --export exported_models/bring_ball` writes; `$SEQSOAC_MODELS`
+by default) where one is given, else from the installed dm_control / robosuite. The toy task
+has neither setting.
 """
 
 from __future__ import annotations
@@ -33,6 +39,21 @@ REGISTRY: dict[str, Callable[..., Any]] = {
     "door": _door,
     "switches": _switches,
 }
+
+
+SIMULATED = ("bring_ball", "door")  # envs with physics configs and exported model folders
+
+
+def make_simulated(name: str, physics: str, models: str | None = None, **overrides: Any):
+    """`make(name)` with a physics config and model folder where the env has them."""
+    import os
+
+    if name in SIMULATED:
+        overrides["physics"] = physics
+        models = models or os.environ.get("SEQSOAC_MODELS")
+        if models:
+            overrides["model_dir"] = os.path.join(models, name)
+    return make(name, **overrides)
 
 
 def make(name: str, **overrides: Any):

@@ -7,7 +7,6 @@
 `--help` lists every flag.
 """
 
-import envs
 from experiments.common import Args, main
 
 DEFAULTS = Args(
@@ -21,4 +20,4 @@ DEFAULTS = Args(
 )
 
 if __name__ == "__main__":
-    main("bring_ball", lambda args: envs.make("bring_ball", physics=args.physics), DEFAULTS)
+    main("bring_ball", DEFAULTS)

@@ -1,6 +1,6 @@
 """The shared driver of the experiment commands: CLI, run folder, logs, checkpoints, resume.
 
-`main(env_name, make_env, default_args)` parses a typed CLI (tyro), validates everything before
+`main(env_name, default_args)` parses a typed CLI (tyro), validates everything before
 anything compiles, then runs the jitted chunk of `seqsoac_jax.train.Learner` in a host loop over
 a batch of seeds (vmapped in one program): a progress bar with live headline metrics, metrics as
 JSONL and TensorBoard, a full-state checkpoint every few chunks and on Ctrl-C, and a final
@@ -17,12 +17,12 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import envs
 from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import EXECUTION_MODELS, TrainConfig, check_compatible, to_json
 from seqsoac_jax.evaluation import option_use
@@ -47,7 +47,11 @@ class Args:
     preset: str = "fast"
     """hyperparameter preset: thesis | fast"""
     physics: str = "fast"
-    """physics configuration of MJX envs: fidelity | fast (ignored by the toy task)"""
+    """physics config of the MuJoCo envs (bring_ball: fast | fidelity; door: fast | thesis |
+    robosuite); the toy task has none"""
+    models: str | None = None
+    """folder of exported models (<models>/bring_ball, <models>/door) for machines without
+    dm_control / robosuite; default $SEQSOAC_MODELS, else the installed packages"""
     out: str = "runs"
     resume: str | None = None
     """a run folder to continue from its last checkpoint"""
@@ -78,12 +82,12 @@ def parse_overrides(items) -> dict:
     return out
 
 
-def build(env_name: str, make_env: Callable, args: Args):
+def build(env_name: str, args: Args):
     """Validate the CLI and build (env, learner, config JSON); every error is one clear line."""
     if args.agent not in EXECUTION_MODELS:
         raise SystemExit(f"error: unknown agent {args.agent!r}; choose one of {EXECUTION_MODELS}")
     try:
-        env = make_env(args)
+        env = envs.make_simulated(env_name, args.physics, args.models)
         agent = preset(env_name, args.preset, args.agent, **parse_overrides(args.override))
         train = TrainConfig(
             num_envs=args.num_envs,
@@ -146,14 +150,14 @@ def seed_means(metrics) -> dict:
     return out
 
 
-def main(env_name: str, make_env: Callable, defaults: Args | None = None) -> str:
+def main(env_name: str, defaults: Args | None = None) -> str:
     import tyro
     from tqdm import tqdm
 
     args = tyro.cli(Args, default=defaults or Args())
     if args.coordinator:  # before anything touches a device
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-    _, learner, config_json = build(env_name, make_env, args)
+    _, learner, config_json = build(env_name, args)
     cfg = learner.train_cfg
 
     if args.resume:

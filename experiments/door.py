@@ -7,7 +7,6 @@
 `--help` lists every flag.
 """
 
-import envs
 from experiments.common import Args, main
 
 DEFAULTS = Args(
@@ -21,4 +20,4 @@ DEFAULTS = Args(
 )
 
 if __name__ == "__main__":
-    main("door", lambda args: envs.make("door", physics=args.physics), DEFAULTS)
+    main("door", DEFAULTS)

@@ -15,20 +15,13 @@ import os
 import jax
 import numpy as np
 
+import envs
 from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import AgentConfig, TrainConfig
 
 
 def _tuples(d: dict) -> dict:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-
-def make_env(env_name: str, physics: str):
-    import envs
-
-    if env_name == "switches":
-        return envs.make("switches")  # no physics options
-    return envs.make(env_name, physics=physics)
 
 
 def render_frames(env_name: str, env, data) -> list:
@@ -52,6 +45,9 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=None, help="default: the run's eval_episodes")
     p.add_argument("--video", action="store_true", help="write an option-annotated video")
     p.add_argument("--seed", type=int, default=1234)
+    p.add_argument(
+        "--models", default=None, help="exported models folder (see envs.make_simulated)"
+    )
     a = p.parse_args(argv)
 
     config_path = os.path.join(a.run, "config.json")
@@ -66,7 +62,7 @@ def main(argv=None):
     run = config["Run"]
     agent = AgentConfig(**_tuples(config["AgentConfig"]))
     train = TrainConfig(**config["TrainConfig"])
-    env = make_env(run["env"], run["physics"])
+    env = envs.make_simulated(run["env"], run["physics"], a.models)
     learner = Learner(env, agent, train, num_shards=run.get("devices", 1))
     like = distributed.init(learner, jax.random.split(jax.random.PRNGKey(0), train.num_seeds))
     ts, chunk = checkpoint.load(ckpt, like, config_json)

@@ -3,10 +3,9 @@
 The defaults learn on a CPU in about a minute; see `--help` for every flag.
 """
 
-from envs.switches import Switches
 from experiments.common import Args, main
 
 DEFAULTS = Args(num_envs=32, total_steps=32 * 100 * 40, chunk_steps=100, preset="fast")
 
 if __name__ == "__main__":
-    main("switches", lambda args: Switches(), DEFAULTS)
+    main("switches", DEFAULTS)

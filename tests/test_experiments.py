@@ -6,14 +6,13 @@ import sys
 
 import pytest
 
-from envs.switches import Switches
 from experiments import evaluate, plot
 from experiments.common import Args, main
 
 
 def run_main(argv, monkeypatch, defaults=None):
     monkeypatch.setattr(sys, "argv", ["experiments.switches", *argv])
-    return main("switches", lambda a: Switches(), defaults or Args())
+    return main("switches", defaults or Args())
 
 
 def test_train_resume_evaluate_plot(tmp_path, monkeypatch):

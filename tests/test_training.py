@@ -91,4 +91,4 @@ def test_resume_gives_the_same_run(tmp_path):
 )
 def test_bad_input_is_one_clear_error(args, message):
     with pytest.raises(SystemExit, match=message):
-        build("switches", lambda a: Switches(), args)
+        build("switches", args)
