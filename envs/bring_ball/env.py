@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 from mujoco import mjx
 
+from envs import mjx_tree_barrier
 from envs.base import Env, State, transition_fields
 from envs.bring_ball import options as options_lib
 from envs.bring_ball import task as task_lib
@@ -46,6 +47,7 @@ class BringBall(Env):
     """The bring_ball env of Section 4.1; see the module docstring and envs/base.py."""
 
     def __init__(self, config: BringBallConfig | None = None, **overrides):
+        mjx_tree_barrier.install()  # see envs/mjx_tree_barrier.py
         base = config or default_config()
         fields = {f.name for f in dataclasses.fields(BringBallConfig)}
         unknown = sorted(set(overrides) - fields)

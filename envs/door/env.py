@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
+from envs import mjx_tree_barrier
 from envs.base import Env, State, transition_fields
 from envs.door import options as options_lib
 from envs.door import osc
@@ -51,6 +52,7 @@ class Door(Env):
     """The door-opening env of Section 4.2; see the module docstring and envs/base.py."""
 
     def __init__(self, config: DoorConfig | None = None, **overrides):
+        mjx_tree_barrier.install()  # see envs/mjx_tree_barrier.py
         base = config or DoorConfig()
         fields = {f.name for f in dataclasses.fields(DoorConfig)}
         unknown = sorted(set(overrides) - fields)
