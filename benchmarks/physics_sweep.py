@@ -25,6 +25,7 @@ import datetime
 
 from benchmarks.env_throughput import RESULTS, append, mjx_steps_per_second
 from benchmarks.record import device_name, git_commit
+from envs import mjx_tree_barrier
 from envs.bring_ball.fidelity import grasp_table
 from envs.bring_ball.model import PHYSICS, register_physics
 
@@ -57,6 +58,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--grasp", type=int, default=0, help="then the scripted-grasp table, N envs")
     p.add_argument("--no-record", action="store_true")
     args = p.parse_args(argv)
+    # `SEQSOAC_MJX_TREE_BARRIER=0` times MJX without envs/mjx_tree_barrier.py's barrier.
+    suffix = "" if mjx_tree_barrier.install() else "+no-tree-barrier"
     base = {
         "benchmark": "physics_sweep",
         "env": "bring_ball",
@@ -68,9 +71,9 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.variants:
         for n in args.num_envs if args.steps > 0 else ():
             value = mjx_steps_per_second(register(name), n, args.steps, args.model_dir)
-            row = {**base, "config": name, "num_envs": n, "value": value}
+            row = {**base, "config": name + suffix, "num_envs": n, "value": value}
             append(row, None if args.no_record else RESULTS)
-            print(f"{name:<30} num_envs={n:>6}: {value:>12,.0f} env steps/s", flush=True)
+            print(f"{name + suffix:<40} num_envs={n:>6}: {value:>12,.0f} env steps/s", flush=True)
     if args.grasp:
         names = [register(name) for name in args.variants]
         grasp_table(names, args.grasp, 450, seed=0, model_dir=args.model_dir)
