@@ -59,7 +59,21 @@ def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks
     }
 
 
+def _brax_jax_compat() -> None:
+    """brax 0.14.2 (the newest) still calls `jax.device_put_replicated`, which jax 0.10 turned
+    into an error: give it the documented replacement (a copy per device on a leading axis; its
+    pmap places them)."""
+    if "device_put_replicated" in vars(jax):
+        return
+
+    def device_put_replicated(x, devices):
+        return jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * len(devices)), x)
+
+    jax.device_put_replicated = device_put_replicated
+
+
 def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
+    _brax_jax_compat()
     from brax.training.agents.sac import train as brax_sac
 
     from envs.bring_ball.brax_adapter import BraxEnv
@@ -82,6 +96,7 @@ def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
         min_replay_size=batch * 2,
         max_replay_size=max(100_000, 4 * num_envs * chunk_steps),
         num_evals=3,
+        num_eval_envs=min(128, num_envs),
         progress_fn=progress,
         action_repeat=1,
         normalize_observations=False,

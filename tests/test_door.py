@@ -215,7 +215,7 @@ def test_mjx_rollout(batched, opened):
     state = s0.replace(data=data, info=dict(s0.info, posture=posture))
     actions, values, _ = opened
     rng = np.random.default_rng(0)
-    for t in range(3):  # about 14 s per batched step on the 2-core CPU (docs/door.md)
+    for t in range(40):  # the opener's approach; env 0 tracks CPU MuJoCo on the same model
         a = np.stack([actions[t], rng.uniform(-1, 1, 7)]).astype(np.float32)
         state = step(state, jnp.asarray(a))
         assert jax.tree.structure(state) == struct0

@@ -35,7 +35,9 @@ class BraxEnv(_BraxBase):
         info = dict(state.info)
         info["stage_values"] = self.env.stage_values(state.pipeline_state)
         ours = State(state.pipeline_state, state.obs, state.reward, state.done, state.metrics, info)
-        return self._to_brax(self.env.step(ours, action))
+        out = self._to_brax(self.env.step(ours, action))
+        # Brax's wrappers add their own metrics (e.g. "reward") and expect them to persist.
+        return out.replace(metrics={**state.metrics, **out.metrics})
 
     @staticmethod
     def _to_brax(s: State) -> BraxState:
