@@ -201,7 +201,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         total=cfg.num_chunks, initial=start, unit="chunk", dynamic_ncols=True, mininterval=2.0
     )
     done_chunk = start
-    train_s = 0.0
+    train_s = _logged_train_seconds(run_dir) if args.resume else 0.0
     try:
         for c in range(start, cfg.num_chunks):
             t = time.time()
@@ -219,6 +219,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             m["perf/env_steps_per_s"] = steps_per_chunk * cfg.num_seeds / dt
             m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
             m["perf/compile_s"] = compile_s
+            m["perf/train_s"] = train_s  # training wall-clock so far, resumed runs included
             logger.log(done_chunk * steps_per_chunk, m)
             bar.set_postfix(
                 max_pot=f"{m['train/max_task_potential']:.1f}",
@@ -249,6 +250,16 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     save_evaluation(run_dir, summary, traj, learner.spec.names)
     print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
     return run_dir
+
+
+def _logged_train_seconds(run_dir: str) -> float:
+    """The training wall-clock of a run's last logged chunk (0 if it logged none)."""
+    path = os.path.join(run_dir, "metrics.jsonl")
+    if not os.path.exists(path):
+        return 0.0
+    with open(path) as f:
+        rows = [json.loads(line) for line in f if line.strip()]
+    return float(rows[-1].get("perf/train_s", 0.0)) if rows else 0.0
 
 
 def save_evaluation(run_dir: str, summary: dict, traj: dict, option_names) -> None:

@@ -27,15 +27,19 @@ def load_run(run_dir: str) -> dict:
     rows = []
     with open(os.path.join(run_dir, "metrics.jsonl")) as f:
         rows = [json.loads(line) for line in f if line.strip()]
-    evaluation = None
+    evaluation, summary = None, None
     if os.path.exists(os.path.join(run_dir, "eval.npz")):
         evaluation = dict(np.load(os.path.join(run_dir, "eval.npz")))
+    if os.path.exists(os.path.join(run_dir, "eval.json")):
+        with open(os.path.join(run_dir, "eval.json")) as f:
+            summary = json.load(f)
     return {
         "dir": run_dir,
         "agent": config["AgentConfig"]["execution"],
         "env": config.get("Run", {}).get("env", "?"),
         "rows": rows,
         "eval": evaluation,
+        "eval_summary": summary,
     }
 
 

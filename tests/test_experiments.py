@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from experiments import evaluate, plot
+from experiments import evaluate, plot, report
 from experiments.common import Args, main
 
 
@@ -67,3 +67,8 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
         "episode_return.png",
         "option_use_options-chain.png",
     } <= figs
+
+    text = report.main([run, "--out", str(tmp_path / "RESULTS.md")])
+    assert "| switches | options-chain | 2 | 320 |" in text
+    assert all("perf/train_s" in r for r in rows)
+    assert rows[2]["perf/train_s"] > rows[1]["perf/train_s"]  # resumed runs keep counting

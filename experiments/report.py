@@ -1,0 +1,161 @@
+"""The thesis's Chapter 4 comparison from run folders: a results table and its claims, as Markdown.
+
+    python -m experiments.report runs/bring_ball__* runs/door__* --out experiments/RESULTS.md
+
+Per (env, agent), over all seeds of all given runs: the final max composite task potential
+(mean ± std over seeds of the last `--last` logged chunks), env steps and training wall-clock
+until the seed mean first reaches 80 % of the upper bound, the evaluation's partition score and
+the final episode return. Then each claim of the thesis is marked reproduced or not, with the
+numbers it rests on; a claim whose runs are missing is marked so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+from experiments.plot import UPPER_BOUND, curves, load_run
+
+THRESHOLD = 0.8  # of the upper bound (the issue's "80 %")
+SIMILAR = 0.1  # final potentials within 10 % of the upper bound count as "similar"
+
+
+def _train_seconds(run: dict) -> np.ndarray:
+    """Training wall-clock at each logged chunk (compile excluded)."""
+    rows = run["rows"]
+    if all("perf/train_s" in r for r in rows):
+        return np.array([r["perf/train_s"] for r in rows], np.float64)
+    steps = np.array([r["env_steps"] for r in rows], np.float64)
+    sps = np.array([r["perf/env_steps_per_s"] for r in rows], np.float64)
+    seeds = len(rows[0].get("train/max_task_potential/per_seed", [0]))
+    return np.cumsum(np.diff(steps, prepend=0.0) * seeds / sps)
+
+
+def summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
+    """env -> agent -> the table's numbers."""
+    out: dict[str, dict[str, dict]] = {}
+    for env in sorted({r["env"] for r in runs}):
+        env_runs = [r for r in runs if r["env"] == env]
+        bound = UPPER_BOUND.get(env, float("nan"))
+        potential = curves(env_runs, "train/max_task_potential")
+        returns = curves(env_runs, "train/episode_return")
+        for agent, (steps, vals) in potential.items():
+            with np.errstate(all="ignore"):
+                final = np.nanmean(vals[:, -last:], axis=1)
+                mean = np.nanmean(vals, axis=0)
+            hit = np.flatnonzero(mean >= THRESHOLD * bound)
+            first = next(r for r in env_runs if r["agent"] == agent)
+            seconds = _train_seconds(first)[: len(steps)]
+            evals = [r["eval_summary"] for r in env_runs if r["agent"] == agent]
+            partition = [e["eval/partition_score"] for e in evals if e]
+            ret = returns[agent][1][:, -last:]
+            with np.errstate(all="ignore"):
+                final_return = float(np.nanmean(ret))
+            out.setdefault(env, {})[agent] = {
+                "seeds": vals.shape[0],
+                "env_steps": int(steps[-1]),
+                "final": float(np.nanmean(final)),
+                "final_std": float(np.nanstd(final)),
+                "steps_to_80": int(steps[hit[0]]) if hit.size else None,
+                "seconds_to_80": float(seconds[hit[0]]) if hit.size else None,
+                "partition": float(np.mean(partition)) if partition else None,
+                "final_return": final_return,
+                "bound": bound,
+            }
+    return out
+
+
+def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
+    """(claim, verdict, evidence) for each of the thesis's Chapter 4 claims."""
+    out = []
+
+    def need(env, *agents):
+        return env in table and all(a in table[env] for a in agents)
+
+    agents = ("options-chain", "option-critic", "sac")
+    for env in ("bring_ball", "door"):
+        claim = f"{env}: all agents reach similar asymptotic potential"
+        if need(env, *agents):
+            finals = {a: table[env][a]["final"] for a in agents}
+            spread = max(finals.values()) - min(finals.values())
+            ok = spread <= SIMILAR * table[env]["sac"]["bound"]
+            ev = ", ".join(f"{a} {v:.1f}" for a, v in finals.items())
+            out.append((claim, _verdict(ok), f"final max potential {ev}; spread {spread:.1f}"))
+        else:
+            out.append((claim, "not run", "needs all three agents"))
+    claim = "door: the options agents learn faster than SAC"
+    if need("door", *agents):
+        t = {a: table["door"][a]["steps_to_80"] for a in agents}
+        sac = t["sac"] if t["sac"] is not None else float("inf")
+        ok = all(t[a] is not None and t[a] < sac for a in agents[:2])
+        out.append((claim, _verdict(ok), f"env steps to 80 %: {_fmt_steps(t)}"))
+    else:
+        out.append((claim, "not run", "needs all three agents on door"))
+    for env in ("bring_ball", "door"):
+        for claim, key, name in (
+            (f"{env}: the chain's option use is cleaner than option-critic's", "partition",
+             "partition score"),
+            (f"{env}: the chain's returns are higher than option-critic's", "final_return",
+             "final episode return"),
+        ):  # fmt: skip
+            if need(env, *agents[:2]) and None not in (table[env][a][key] for a in agents[:2]):
+                chain, oc = (table[env][a][key] for a in agents[:2])
+                out.append((claim, _verdict(chain > oc), f"{name}: chain {chain:.3g}, OC {oc:.3g}"))
+            else:
+                out.append((claim, "not run", "needs options-chain and option-critic runs"))
+    return out
+
+
+def _verdict(ok: bool) -> str:
+    return "reproduced" if ok else "not reproduced"
+
+
+def _fmt_steps(t: dict) -> str:
+    return ", ".join(f"{a} {'never' if v is None else f'{v:,}'}" for a, v in t.items())
+
+
+def markdown(table, claim_rows, sources: list[str]) -> str:
+    lines = [
+        "| env | agent | seeds | env steps | final max potential | steps to 80 % | "
+        "wall-clock to 80 % | partition score | final return |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for env, agents in table.items():
+        for agent, r in agents.items():
+            to80 = "never" if r["steps_to_80"] is None else f"{r['steps_to_80']:,}"
+            sec = "—" if r["seconds_to_80"] is None else f"{r['seconds_to_80'] / 60:.1f} min"
+            part = "—" if r["partition"] is None else f"{r['partition']:.2f}"
+            lines.append(
+                f"| {env} | {agent} | {r['seeds']} | {r['env_steps']:,} | "
+                f"{r['final']:.1f} ± {r['final_std']:.1f} (of {r['bound']:g}) | {to80} | {sec} | "
+                f"{part} | {r['final_return']:.1f} |"
+            )
+    lines += ["", "| claim of the thesis | verdict | evidence |", "| --- | --- | --- |"]
+    lines += [f"| {c} | {v} | {e} |" for c, v, e in claim_rows]
+    lines += ["", "Runs: " + ", ".join(f"`{os.path.basename(s.rstrip('/'))}`" for s in sources)]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> str:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--last", type=int, default=5, help="chunks averaged for the final figures")
+    p.add_argument("--out", default=None, help="write the Markdown here (default: print it)")
+    a = p.parse_args(argv)
+    missing = [r for r in a.runs if not os.path.exists(os.path.join(r, "metrics.jsonl"))]
+    if missing:
+        raise SystemExit(f"error: not run folders (no metrics.jsonl): {missing}")
+    runs = [load_run(r) for r in a.runs]
+    table = summarize(runs, a.last)
+    text = markdown(table, claims(table), a.runs)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(text)
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    main()

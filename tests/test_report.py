@@ -1,0 +1,67 @@
+"""experiments.report: the Chapter 4 table and claim verdicts from (synthetic) runs."""
+
+import numpy as np
+import pytest
+
+from experiments import report
+
+
+def _run(env, agent, potentials, returns, partition, sps=1000.0, step=1000):
+    """A loaded run (as experiments.plot.load_run returns it) with per-seed curves [T, seeds]."""
+    potentials, returns = np.asarray(potentials, float), np.asarray(returns, float)
+    rows = [
+        {
+            "env_steps": (i + 1) * step,
+            "perf/env_steps_per_s": sps,
+            "train/max_task_potential/per_seed": list(potentials[i]),
+            "train/episode_return/per_seed": list(returns[i]),
+        }
+        for i in range(len(potentials))
+    ]
+    summary = None if partition is None else {"eval/partition_score": partition}
+    return {"env": env, "agent": agent, "rows": rows, "eval": None, "eval_summary": summary}
+
+
+def _door_runs(sac_final=120.0):
+    ramp = np.linspace(0, 125, 10)
+    chain = np.stack([ramp, ramp], 1)  # two seeds, reach 100 (80 %) at chunk 7
+    oc = np.stack([np.linspace(0, 115, 10)] * 2, 1)  # reaches 100 at chunk 9 too
+    sac = np.stack([np.r_[np.zeros(8), 100.0, sac_final]] * 2, 1)  # as soon as the chain
+    return [
+        _run("door", "options-chain", chain, chain / 2, 0.9),
+        _run("door", "option-critic", oc, oc / 3, 0.4),
+        _run("door", "sac", sac, sac, None),
+    ]
+
+
+def test_table_numbers():
+    table = report.summarize(_door_runs(), last=1)["door"]
+    chain = table["options-chain"]
+    assert chain["seeds"] == 2 and chain["env_steps"] == 10_000
+    assert chain["final"] == pytest.approx(125.0) and chain["final_std"] == pytest.approx(0.0)
+    # first logged chunk whose seed mean is >= 100: ramp[7] = 97.2 < 100 <= ramp[8] = 111.1
+    assert chain["steps_to_80"] == 9_000
+    # wall-clock: each chunk is 1000 steps x 2 seeds at 1000 env steps/s = 2 s
+    assert chain["seconds_to_80"] == pytest.approx(18.0)
+    assert table["option-critic"]["steps_to_80"] == 9_000
+    assert table["sac"]["steps_to_80"] == 9_000 and table["sac"]["partition"] is None
+
+
+def test_claim_verdicts_follow_the_numbers():
+    verdicts = {c: v for c, v, _ in report.claims(report.summarize(_door_runs(), last=1))}
+    assert verdicts["door: all agents reach similar asymptotic potential"] == "reproduced"
+    assert verdicts["door: the options agents learn faster than SAC"] == "not reproduced"  # ties
+    assert verdicts["door: the chain's option use is cleaner than option-critic's"] == "reproduced"
+    assert verdicts["door: the chain's returns are higher than option-critic's"] == "reproduced"
+    assert verdicts["bring_ball: all agents reach similar asymptotic potential"] == "not run"
+
+    low = {c: v for c, v, _ in report.claims(report.summarize(_door_runs(50.0), last=1))}
+    assert low["door: all agents reach similar asymptotic potential"] == "not reproduced"
+
+
+def test_markdown_has_every_row_and_claim():
+    table = report.summarize(_door_runs(), last=1)
+    text = report.markdown(table, report.claims(table), ["runs/a", "runs/b/"])
+    assert text.count("| door |") == 3
+    assert "| door: the options agents learn faster than SAC | not reproduced |" in text
+    assert "`a`, `b`" in text
