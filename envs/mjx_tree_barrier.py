@@ -39,5 +39,6 @@ def install() -> bool:
         return None if out is None else jax.lax.optimization_barrier(out)
 
     scan._nvmap = barriered
+    scan._nvmap_unbarriered = level  # for the test that the values are unchanged
     scan._seqsoac_tree_barrier = True
     return True

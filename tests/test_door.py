@@ -81,6 +81,33 @@ def test_door_pose_is_state_and_the_frame_is_rigid(cpu):
     assert moved < 1e-4, moved
 
 
+def test_tree_barrier_changes_no_value(monkeypatch):
+    """envs/mjx_tree_barrier.py only limits XLA's fusion: kinematics (12 tree levels here) and the
+    mass matrix come out the same with and without it."""
+    from mujoco.mjx._src import scan
+
+    from envs import mjx_tree_barrier
+
+    assert mjx_tree_barrier.install()
+    m = mjx.put_model(load_model("fast"), impl="jax")
+    rng = np.random.default_rng(0)
+    data = mjx.make_data(m).replace(qpos=jnp.asarray(rng.uniform(-1, 1, m.nq), jnp.float32))
+
+    def forward(d):
+        d = mjx.kinematics(m, d)
+        return mjx.crb(m, mjx.com_pos(m, d))
+
+    with_barrier = jax.jit(forward)(data)
+    monkeypatch.setattr(scan, "_nvmap", scan._nvmap_unbarriered)
+    without = jax.jit(forward)(data)
+    for field in ("xpos", "xquat", "geom_xpos"):
+        np.testing.assert_allclose(getattr(with_barrier, field), getattr(without, field), atol=1e-6)
+    np.testing.assert_allclose(with_barrier._impl.cinert, without._impl.cinert, atol=1e-6)
+    qm = with_barrier._impl.qM
+    np.testing.assert_allclose(qm, without._impl.qM, atol=1e-6)
+    assert float(np.abs(qm).max()) > 0
+
+
 def test_export_loads_without_robosuite_assets(tmp_path):
     paths = export_model(str(tmp_path))
     assert len(paths) == 2

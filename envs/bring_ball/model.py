@@ -14,7 +14,9 @@ reads them from there; a given folder is always preferred over the dm_control pa
 Two physics configs (`PHYSICS`), picked by name:
 - `fidelity`: dm_control's own options, untouched (Newton, elliptic cones, 100 iterations,
   50 line-search iterations, timestep 0.001 s, i.e. 10 substeps per 0.01 s control step), every
-  contact pair of the XML.
+  contact pair of the XML. MJX passes the solver only the 24 nearest of the 173 candidate
+  contacts (`max_contact_points`, see `fast`): the same physics while no more than 24 touch at
+  once (scripted grasps reach 7, random actions 4; the MJX-vs-CPU-MuJoCo test checks it).
 - `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 10 solver / 10 line-search
   iterations, and contacts pruned by contype/conaffinity to the ones the task needs: ball vs
   every arm geom and vs floor/walls; the links that can reach the floor or walls (lower arm,
@@ -89,7 +91,7 @@ class PhysicsConfig:
 
 
 PHYSICS: dict[str, PhysicsConfig] = {
-    "fidelity": PhysicsConfig("fidelity"),
+    "fidelity": PhysicsConfig("fidelity", max_contact_points=24),
     "fast": PhysicsConfig(
         "fast",
         timestep=0.0025,
