@@ -242,17 +242,22 @@ def test_mjx_rollout(batched, opened):
     state = s0.replace(data=data, info=dict(s0.info, posture=posture))
     actions, values, _ = opened
     rng = np.random.default_rng(0)
-    for t in range(40):  # the opener's approach; env 0 tracks CPU MuJoCo on the same model
+    mjx_values = []
+    for t in range(len(actions)):  # env 0: the whole opener, replayed open loop in MJX
         a = np.stack([actions[t], rng.uniform(-1, 1, 7)]).astype(np.float32)
         state = step(state, jnp.asarray(a))
+        mjx_values.append(np.asarray(state.info["stage_values"][0]))
         assert jax.tree.structure(state) == struct0
         assert not np.isnan(np.asarray(state.obs)).any()
         # the weld holds each door at its own sampled pose
         door = np.asarray(state.data.xpos[:, ix.door_root])
         np.testing.assert_allclose(door, np.asarray(state.data.mocap_pos[:, 0]), atol=1e-4)
-        np.testing.assert_allclose(
-            state.info["stage_values"][0], values[t + 1], rtol=0.02, atol=0.2
-        )
+        if t < 40:  # the approach: MJX tracks CPU MuJoCo on the same model
+            np.testing.assert_allclose(mjx_values[-1], values[t + 1], rtol=0.02, atol=0.2)
+    # The task is solvable in MJX: the replayed opener grasps and swings the door open.
+    v = np.array(mjx_values)
+    assert (v[:, 0] + v[:, 1] * v[:, 2]).max() > 100.0
+    assert v[:, 1].max() == 1.0 and v[:, 2].max() > 90.0
     assert set(state.metrics) >= {"task_potential", "reach", "grasp", "pull", "door_angle"}
     assert state.info["count_cell"].dtype == jnp.int32
 
