@@ -36,6 +36,9 @@ def cpu_name() -> str:
 
 
 def git_commit() -> str:
+    """`$SEQSOAC_COMMIT` where set (a copied tree's git metadata may be stale), else git's HEAD."""
+    if os.environ.get("SEQSOAC_COMMIT"):
+        return os.environ["SEQSOAC_COMMIT"]
     try:
         out = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"],
@@ -46,7 +49,7 @@ def git_commit() -> str:
         )
         return out.stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        return os.environ.get("SEQSOAC_COMMIT", "unknown")
+        return "unknown"
 
 
 def append_result(benchmark, env, config, num_envs, value, unit, device, extra=None, path=None):
