@@ -46,6 +46,8 @@ import xml.etree.ElementTree as ET
 import mujoco
 import numpy as np
 
+from envs.solver_options import CONES, set_options
+
 CONTROL_TIMESTEP = 0.01  # seconds, dm_control's _CONTROL_TIMESTEP
 XML_NAME = "manipulator_bring_ball.xml"
 _UNUSED_PROPS = ("peg", "target_peg", "slot", "cup")  # make_model(use_peg=False, insert=False)
@@ -84,7 +86,7 @@ class PhysicsConfig:
     max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
 
     def __post_init__(self):
-        if self.cone not in (None, "pyramidal", "elliptic"):
+        if self.cone is not None and self.cone not in CONES:
             raise ValueError(f"physics {self.name!r}: cone must be pyramidal or elliptic")
         if self.max_contact_points is not None and self.max_contact_points < 1:
             raise ValueError(f"physics {self.name!r}: max_contact_points must be >= 1")
@@ -193,14 +195,7 @@ def load_model(
         numeric = f'<numeric name="max_contact_points" data="{cfg.max_contact_points}"/>'
         xml = xml.replace("</mujoco>", f"<custom>{numeric}</custom></mujoco>")
     m = mujoco.MjModel.from_xml_string(xml, assets)
-    if cfg.timestep is not None:
-        m.opt.timestep = cfg.timestep
-    if cfg.iterations is not None:
-        m.opt.iterations = cfg.iterations
-    if cfg.ls_iterations is not None:
-        m.opt.ls_iterations = cfg.ls_iterations
-    if cfg.cone is not None:
-        m.opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{cfg.cone.upper()}")
+    set_options(m, cfg.timestep, cfg.iterations, cfg.ls_iterations, cfg.cone)
     if cfg.prune_contacts:
         _prune_contacts(m)
     n_substeps(m)  # validates the timestep

@@ -40,6 +40,8 @@ import shutil
 import mujoco
 import numpy as np
 
+from envs.solver_options import set_options
+
 ROBOT, GRIPPER, DOOR = "robot0_", "robot0_gripper0_", "door_"
 
 # Jaco's init_qpos (robosuite/models/robots/manipulators/jaco_robot.py) and the gripper's.
@@ -320,14 +322,7 @@ def _fit_capsules(spec: mujoco.MjSpec) -> None:
 
 def finish(model: mujoco.MjModel, physics: str) -> mujoco.MjModel:
     cfg = physics_config(physics)
-    model.opt.timestep = cfg.timestep
-    if cfg.iterations is not None:
-        model.opt.iterations = cfg.iterations
-    if cfg.ls_iterations is not None:
-        model.opt.ls_iterations = cfg.ls_iterations
-    if cfg.cone is not None:
-        model.opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{cfg.cone.upper()}")
-    return model
+    return set_options(model, cfg.timestep, cfg.iterations, cfg.ls_iterations, cfg.cone)
 
 
 def _with_contact_cap(spec: mujoco.MjSpec, physics: str) -> mujoco.MjSpec:
