@@ -12,6 +12,7 @@ has neither setting.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -46,8 +47,6 @@ SIMULATED = ("bring_ball", "door")  # envs with physics configs and exported mod
 
 def make_simulated(name: str, physics: str, models: str | None = None, **overrides: Any):
     """`make(name)` with a physics config and model folder where the env has them."""
-    import os
-
     if name in SIMULATED:
         overrides["physics"] = physics
         models = models or os.environ.get("SEQSOAC_MODELS")

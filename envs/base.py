@@ -67,6 +67,36 @@ class OptionSpec:
     termination_inputs: tuple[str, ...]
 
 
+def option_specs(
+    defaults: Mapping[str, tuple[tuple[int, ...], DefaultActionFn]],
+    actor_inputs: Mapping[str, tuple[str, ...]],
+    critic_inputs: Mapping[str, tuple[str, ...]],
+    termination_inputs: Mapping[str, tuple[str, ...]],
+) -> tuple[OptionSpec, ...]:
+    """OptionSpecs in chain order from {name: (learned dims, default action)} and the three
+    per-option input tables (the actor / critic / termination masks, by layout name)."""
+    return tuple(
+        OptionSpec(
+            name=name,
+            learned_dims=dims,
+            default_action=fn,
+            actor_inputs=actor_inputs[name],
+            critic_inputs=critic_inputs[name],
+            termination_inputs=termination_inputs[name],
+        )
+        for name, (dims, fn) in defaults.items()
+    )
+
+
+def replace_config(base: Any, overrides: Mapping[str, Any], env_name: str) -> Any:
+    """`dataclasses.replace(base, **overrides)`, refusing unknown fields by name."""
+    fields = {f.name for f in dataclasses.fields(base)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"unknown {env_name} settings {unknown}; valid: {sorted(fields)}")
+    return dataclasses.replace(base, **overrides)
+
+
 def layout_mask(layout: Mapping[str, slice], names: Sequence[str], size: int) -> np.ndarray:
     """A 0/1 float mask over the observation with the named layout entries set."""
     unknown = [n for n in names if n not in layout]

@@ -20,7 +20,14 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from envs.base import Env, OptionSpec, State, layout_from_sizes, transition_fields
+from envs.base import (
+    Env,
+    OptionSpec,
+    State,
+    layout_from_sizes,
+    replace_config,
+    transition_fields,
+)
 from seqsoac_jax.tasks import Gate, Potential, SequentialTask
 
 OBS_LAYOUT = layout_from_sizes(
@@ -136,7 +143,7 @@ class Switches(Env):
     action_size = 3
 
     def __init__(self, config: SwitchesConfig | None = None, **overrides):
-        self.config = dataclasses.replace(config or SwitchesConfig(), **overrides)
+        self.config = replace_config(config or SwitchesConfig(), overrides, "Switches")
         self.episode_length = self.config.episode_length
         self.validate()
 

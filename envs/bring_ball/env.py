@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from envs import mjx_tree_barrier
-from envs.base import Env, State, transition_fields
+from envs.base import Env, State, replace_config, transition_fields
 from envs.bring_ball import options as options_lib
 from envs.bring_ball import task as task_lib
 from envs.bring_ball.contact_check import ContactPairs
@@ -48,12 +48,7 @@ class BringBall(Env):
 
     def __init__(self, config: BringBallConfig | None = None, **overrides):
         mjx_tree_barrier.install()  # see envs/mjx_tree_barrier.py
-        base = config or default_config()
-        fields = {f.name for f in dataclasses.fields(BringBallConfig)}
-        unknown = sorted(set(overrides) - fields)
-        if unknown:
-            raise ValueError(f"unknown BringBall settings {unknown}; valid: {sorted(fields)}")
-        cfg = dataclasses.replace(base, **overrides)
+        cfg = replace_config(config or default_config(), overrides, "BringBall")
         physics_config(cfg.physics)  # ValueError naming the valid choices
         if cfg.episode_length <= 0 or cfg.num_reset_candidates <= 0:
             raise ValueError(f"episode_length and num_reset_candidates must be positive: {cfg}")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from envs.base import OptionSpec
+from envs.base import OptionSpec, option_specs
 
 ACTION_SIZE = 5
 ARM_DIMS = (0, 1, 2, 3)
@@ -72,14 +72,4 @@ def make_options(place_closing: float = PLACE_CLOSING) -> tuple[OptionSpec, ...]
         "grasp": ((), grasp_default),
         "place": (ARM_DIMS, make_place_default(place_closing)),
     }
-    return tuple(
-        OptionSpec(
-            name=name,
-            learned_dims=dims,
-            default_action=fn,
-            actor_inputs=ACTOR_INPUTS[name],
-            critic_inputs=CRITIC_INPUTS[name],
-            termination_inputs=TERMINATION_INPUTS[name],
-        )
-        for name, (dims, fn) in defaults.items()
-    )
+    return option_specs(defaults, ACTOR_INPUTS, CRITIC_INPUTS, TERMINATION_INPUTS)

@@ -23,7 +23,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs import mjx_tree_barrier
-from envs.base import Env, State, transition_fields
+from envs.base import Env, State, replace_config, transition_fields
 from envs.door import options as options_lib
 from envs.door import osc
 from envs.door import task as task_lib
@@ -53,12 +53,7 @@ class Door(Env):
 
     def __init__(self, config: DoorConfig | None = None, **overrides):
         mjx_tree_barrier.install()  # see envs/mjx_tree_barrier.py
-        base = config or DoorConfig()
-        fields = {f.name for f in dataclasses.fields(DoorConfig)}
-        unknown = sorted(set(overrides) - fields)
-        if unknown:
-            raise ValueError(f"unknown Door settings {unknown}; valid: {sorted(fields)}")
-        cfg = dataclasses.replace(base, **overrides)
+        cfg = replace_config(config or DoorConfig(), overrides, "Door")
         self.n_substeps = physics_config(cfg.physics).substeps
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")

@@ -320,22 +320,18 @@ def _fit_capsules(spec: mujoco.MjSpec) -> None:
         body_spec.add_geom(**fitted)
 
 
-def finish(model: mujoco.MjModel, physics: str) -> mujoco.MjModel:
-    cfg = physics_config(physics)
+def compile_with(spec: mujoco.MjSpec, cfg: DoorPhysics) -> mujoco.MjModel:
+    """Compile `spec` under a physics config: MJX's `max_contact_points` numeric (read by its
+    collision driver) if the config caps contacts, then the solver options."""
+    if cfg.max_contact_points is not None:
+        spec.add_numeric(name="max_contact_points", data=[float(cfg.max_contact_points)])
+    model = spec.compile()
     return set_options(model, cfg.timestep, cfg.iterations, cfg.ls_iterations, cfg.cone)
-
-
-def _with_contact_cap(spec: mujoco.MjSpec, physics: str) -> mujoco.MjSpec:
-    """Add MJX's `max_contact_points` numeric (read by its collision driver) if configured."""
-    cap = physics_config(physics).max_contact_points
-    if cap is not None:
-        spec.add_numeric(name="max_contact_points", data=[float(cap)])
-    return spec
 
 
 def load_model(physics: str = "fast", model_dir: str | None = None, latch: bool = False):
     """The compiled scene: from an exported folder if `model_dir`, else composed from robosuite."""
-    physics_config(physics)
+    cfg = physics_config(physics)
     if model_dir is not None:
         path = os.path.join(model_dir, _file_name(latch))
         if not os.path.exists(path):
@@ -343,7 +339,7 @@ def load_model(physics: str = "fast", model_dir: str | None = None, latch: bool 
         spec = mujoco.MjSpec.from_file(path)
     else:
         spec = compose(latch)
-    return finish(_with_contact_cap(spec, physics).compile(), physics)
+    return compile_with(spec, cfg)
 
 
 def _file_name(latch: bool) -> str:

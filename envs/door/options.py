@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from envs.base import OptionSpec
+from envs.base import OptionSpec, option_specs
 
 ACTION_SIZE = 7
 POSE_DIMS = (0, 1, 2, 3, 4, 5)
@@ -68,14 +68,4 @@ def make_options() -> tuple[OptionSpec, ...]:
         "grasp": ((), grasp_default),
         "pull": (POSE_DIMS, pull_default),
     }
-    return tuple(
-        OptionSpec(
-            name=name,
-            learned_dims=dims,
-            default_action=fn,
-            actor_inputs=ACTOR_INPUTS[name],
-            critic_inputs=CRITIC_INPUTS[name],
-            termination_inputs=TERMINATION_INPUTS[name],
-        )
-        for name, (dims, fn) in defaults.items()
-    )
+    return option_specs(defaults, ACTOR_INPUTS, CRITIC_INPUTS, TERMINATION_INPUTS)
