@@ -45,7 +45,7 @@ class Args:
     chunk_steps: int = 100
     """vectorised steps per compiled chunk (one host callback per chunk)"""
     preset: str = "fast"
-    """hyperparameter preset: thesis | fast"""
+    """hyperparameter preset: thesis | fast | gpu (bring_ball and door; see seqsoac_jax.presets)"""
     physics: str = "fast"
     """physics config of the MuJoCo envs (bring_ball: fast | fidelity; door: fast | thesis |
     robosuite); the toy task has none"""
@@ -57,6 +57,9 @@ class Args:
     """a run folder to continue from its last checkpoint"""
     checkpoint_every: int = 10
     """chunks between checkpoints"""
+    time_limit: float | None = None
+    """stop training after this many seconds of training time (compile excluded, resumed runs
+    included), checkpoint and evaluate; `--resume` continues it to --total-steps"""
     eval_episodes: int = 8
     override: tuple[str, ...] = ()
     """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
@@ -86,6 +89,8 @@ def build(env_name: str, args: Args):
     """Validate the CLI and build (env, learner, config JSON); every error is one clear line."""
     if args.agent not in EXECUTION_MODELS:
         raise SystemExit(f"error: unknown agent {args.agent!r}; choose one of {EXECUTION_MODELS}")
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise SystemExit(f"error: --time-limit must be positive seconds, got {args.time_limit}")
     try:
         env = envs.make_simulated(env_name, args.physics, args.models)
         agent = preset(env_name, args.preset, args.agent, **parse_overrides(args.override))
@@ -227,8 +232,13 @@ def main(env_name: str, defaults: Args | None = None) -> str:
                 sps=f"{m['perf/env_steps_per_s']:.0f}",
             )
             bar.update(1)
-            if done_chunk % args.checkpoint_every == 0 or done_chunk == cfg.num_chunks:
+            out_of_time = args.time_limit is not None and train_s >= args.time_limit
+            last = done_chunk == cfg.num_chunks or out_of_time
+            if done_chunk % args.checkpoint_every == 0 or last:
                 checkpoint.save(run_dir, done_chunk, ts, config_json)
+            if out_of_time:
+                print(f"\ntime limit of {args.time_limit:.0f} s reached at chunk {done_chunk}")
+                break
     except KeyboardInterrupt:
         print(f"\ninterrupted: checkpointing chunk {done_chunk}")
         checkpoint.save(run_dir, done_chunk, ts, config_json)

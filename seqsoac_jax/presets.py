@@ -101,11 +101,44 @@ def fast_variant(factory):
     return make
 
 
+def _per_option_map(f, value):
+    """f applied to a per-option value (a number or a tuple of numbers)."""
+    return tuple(f(v) for v in value) if isinstance(value, tuple) else f(value)
+
+
+def gpu_variant(factory):
+    """The thesis's networks and entropy coefficients for thousands of envs on one GPU.
+
+    With N envs and one gradient step per vectorised step, a run makes N times fewer gradient
+    steps per env step than the thesis's single-env loop. This preset takes bigger batches
+    (1024 per option), 4 gradient steps per vectorised step (meant for about 1024 envs) and 10x
+    the thesis's critic and termination learning rates (actor rates capped at 3e-4), so that the
+    parameters move as far in a GPU run's few 10^5 gradient steps as in the thesis's ~10^6. These
+    are the project's choices, not the thesis's."""
+
+    def make(execution: str = "options-chain") -> AgentConfig:
+        base = factory(execution)
+        return dataclasses.replace(
+            base,
+            batch_size=1024,
+            buffer_size=1_000_000,
+            learning_starts=10_000,
+            updates_per_step=4,
+            actor_lr=_per_option_map(lambda v: min(v, 3e-4), base.actor_lr),
+            critic_lr=_per_option_map(lambda v: 10 * v, base.critic_lr),
+            termination_lr=_per_option_map(lambda v: 10 * v, base.termination_lr),
+        )
+
+    return make
+
+
 PRESETS = {
     ("bring_ball", "thesis"): bring_ball_thesis,
     ("door", "thesis"): door_thesis,
     ("bring_ball", "fast"): fast_variant(bring_ball_thesis),
     ("door", "fast"): fast_variant(door_thesis),
+    ("bring_ball", "gpu"): gpu_variant(bring_ball_thesis),
+    ("door", "gpu"): gpu_variant(door_thesis),
     ("switches", "fast"): switches_fast,
     ("switches", "thesis"): switches_fast,  # the thesis has no numbers for its toy example
 }

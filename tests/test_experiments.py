@@ -72,3 +72,16 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     assert "| switches | options-chain | 2 | 320 |" in text
     assert all("perf/train_s" in r for r in rows)
     assert rows[2]["perf/train_s"] > rows[1]["perf/train_s"]  # resumed runs keep counting
+
+
+def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
+    """--time-limit ends training after the chunk that crosses it, checkpointed and evaluated."""
+    argv = ["--num-envs", "4", "--chunk-steps", "10", "--total-steps", "400"]
+    argv += ["--out", str(tmp_path), "--eval-episodes", "1", "--time-limit", "1e-9"]
+    argv += ["--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
+    run = run_main(argv, monkeypatch)
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["env_steps"] for r in rows] == [40]
+    assert os.listdir(os.path.join(run, "checkpoints")) and os.path.exists(f"{run}/eval.json")
+    with pytest.raises(SystemExit, match="--time-limit must be positive"):
+        run_main([*argv, "--time-limit", "0"], monkeypatch)

@@ -1,0 +1,102 @@
+"""Where an MJX env step spends its time: each stage of `mjx.step`, timed alone, batched.
+
+    python -m benchmarks.step_breakdown --env bring_ball --physics fast --num-envs 16384
+
+Each stage of MuJoCo's forward pass (`mjx._src.forward`: kinematics, com_pos, crb, factor_m,
+collision, make_constraint, transmission, the velocity stage, actuation, acceleration, the
+constraint solver, the Euler integrator) is jitted and vmapped on its own, and run on the batch
+of states that the previous stages produce from a short random rollout (so contacts and
+constraint rows are those of a running episode). Then the whole `mjx.step`, and the env's whole
+control step (substeps, observation, rewards, count cell) for reference. The stages add up to
+more than the fused step (XLA fuses across stage boundaries), but their ratios say which stage to
+shrink. Prints a table; nothing is recorded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+from mujoco.mjx._src import collision_driver, constraint, forward, smooth, solver
+
+import envs
+from benchmarks.record import device_name
+from envs.wrappers import BatchedEnv
+
+STAGES = (
+    ("kinematics", smooth.kinematics),
+    ("com_pos", smooth.com_pos),
+    ("crb", smooth.crb),
+    ("factor_m", smooth.factor_m),
+    ("collision", collision_driver.collision),
+    ("make_constraint", constraint.make_constraint),
+    ("transmission", smooth.transmission),
+    ("fwd_velocity", forward.fwd_velocity),
+    ("fwd_actuation", forward.fwd_actuation),
+    ("fwd_acceleration", forward.fwd_acceleration),
+    ("solve", solver.solve),
+    ("euler", forward.euler),
+)
+
+
+def _time(f, x, repeats: int) -> float:
+    """Seconds per call of the jitted `f(x)` after a compile-and-warm-up call."""
+    jax.block_until_ready(f(x))
+    start = time.perf_counter()
+    for _ in range(repeats):
+        out = f(x)
+    jax.block_until_ready(out)
+    return (time.perf_counter() - start) / repeats
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--env", default="bring_ball", choices=envs.SIMULATED)
+    p.add_argument("--physics", default="fast")
+    p.add_argument("--models", default=None, help="exported models (envs.make_simulated)")
+    p.add_argument("--num-envs", type=int, default=1024)
+    p.add_argument("--warm-steps", type=int, default=20, help="random steps before timing")
+    p.add_argument("--repeats", type=int, default=20)
+    a = p.parse_args()
+
+    env = envs.make_simulated(a.env, a.physics, a.models)
+    benv = BatchedEnv(env, a.num_envs)
+    m = env.mjx_model
+
+    @jax.jit
+    def rollout(key):
+        def body(s, k):
+            act = jax.random.uniform(k, (a.num_envs, env.action_size), minval=-1.0, maxval=1.0)
+            return benv.step(s, act), None
+
+        k0, k1 = jax.random.split(key)
+        return jax.lax.scan(body, benv.reset(k0), jax.random.split(k1, a.warm_steps))[0]
+
+    state = jax.block_until_ready(rollout(jax.random.PRNGKey(0)))
+    d = state.data
+    print(f"device: {device_name()}; {a.env} {a.physics}, {a.num_envs} envs")
+    print(f"nefc {d._impl.efc_J.shape[-2]}, ncon {d._impl.contact.dist.shape[-1]}")
+    print(f"{'stage':>18} {'ms':>9} {'share':>7}")
+    rows, total = [], 0.0
+    for name, fn in STAGES:
+        f = jax.jit(jax.vmap(lambda x, fn=fn: fn(m, x)))
+        dt = _time(f, d, a.repeats)
+        rows.append((name, dt))
+        total += dt
+        d = f(d)
+    for name, dt in rows:
+        print(f"{name:>18} {dt * 1e3:>9.3f} {dt / total:>7.1%}")
+    print(f"{'sum of stages':>18} {total * 1e3:>9.3f}")
+    step = jax.jit(jax.vmap(lambda x: forward.step(m, x)))
+    print(f"{'mjx.step':>18} {_time(step, state.data, a.repeats) * 1e3:>9.3f}")
+    act = jnp.zeros((a.num_envs, env.action_size))
+    env_step = jax.jit(lambda s: benv.step(s, act))
+    dt = _time(env_step, state, a.repeats)
+    print(f"{'env control step':>18} {dt * 1e3:>9.3f}  ({env.n_substeps} substeps)")
+    print(f"{'env steps/s':>18} {a.num_envs / dt:>9,.0f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,67 @@
+"""The thesis's Chapter 4 comparison on one GPU: the three agents trained side by side, then the
+figures and the results table.
+
+    python -m experiments.reproduce --env bring_ball --time-limit 1800 --out runs/repro
+
+Each agent (options-chain, option-critic, sac) is one process of `experiments.<env>` with
+`--seeds` vmapped seeds, and the three share the GPU (each gets a third of its memory, so their
+compiles overlap and their kernels interleave). Every run stops at `--total-steps` or after
+`--time-limit` seconds of training, checkpointed (resume any of them with `--resume`). Then
+`experiments.plot` draws Figs. 4.2-4.4 (4.7-4.9 for the door) and `experiments.report` writes
+the table and the claims' verdicts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import subprocess
+import sys
+
+AGENTS = ("options-chain", "option-critic", "sac")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--env", default="bring_ball", choices=("bring_ball", "door", "switches"))
+    p.add_argument("--agents", nargs="+", default=list(AGENTS), choices=AGENTS)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--num-envs", type=int, default=1024)
+    p.add_argument("--total-steps", type=int, default=500_000_000)
+    p.add_argument("--time-limit", type=float, default=1800.0, help="training seconds per agent")
+    p.add_argument("--preset", default="gpu")
+    p.add_argument("--out", default="runs/reproduce")
+    p.add_argument(
+        "--results", default=None, help="Markdown table to write (default OUT/RESULTS.md)"
+    )
+    a, extra = p.parse_known_args(argv)
+
+    os.makedirs(a.out, exist_ok=True)
+    share = f"{0.9 / len(a.agents):.2f}"
+    env = {**os.environ, "XLA_PYTHON_CLIENT_MEM_FRACTION": share}
+    procs = []
+    for agent in a.agents:
+        cmd = [sys.executable, "-m", f"experiments.{a.env}", "--agent", agent]
+        cmd += ["--seeds", str(a.seeds), "--num-envs", str(a.num_envs)]
+        cmd += ["--total-steps", str(a.total_steps), "--time-limit", str(a.time_limit)]
+        cmd += ["--preset", a.preset, "--out", a.out, *extra]
+        log = open(os.path.join(a.out, f"{a.env}__{agent}.log"), "w")
+        print(" ".join(cmd[1:]), f"> {log.name}")
+        procs.append((agent, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)))
+    failed = [agent for agent, proc in procs if proc.wait() != 0]
+    if failed:
+        print(f"error: the runs of {failed} failed; see their logs in {a.out}")
+    runs = sorted(glob.glob(os.path.join(a.out, f"{a.env}__*__*")))
+    runs = [r for r in runs if os.path.isdir(r) and os.path.exists(os.path.join(r, "eval.json"))]
+    if not runs:
+        return 1
+    from experiments import plot, report
+
+    plot.main([*runs, "--out", os.path.join(a.out, "figures")])
+    report.main([*runs, "--out", a.results or os.path.join(a.out, "RESULTS.md")])
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
