@@ -18,6 +18,34 @@ import jax.numpy as jnp
 from envs.base import Env, State
 
 
+def folded_vmap(f):
+    """`jax.vmap(f)` over a leading batch axis, which an outer vmap (seeds, shards) folds into.
+
+    Under `vmap(vmap(f))` XLA sees every op of the MJX step with two batch dimensions: it runs
+    them slower than the same ops with one (2.2x on the CPU for one seed) and its CPU backend
+    miscompiles one of them (an HLO verifier error in MJX's touch sensor, jax 0.10). The custom
+    batching rule turns an outer vmap of size S over an inner batch of E into one vmap over S*E,
+    so MJX only ever sees one batch axis. The inputs are pure pytrees; unbatched ones are
+    broadcast."""
+
+    @jax.custom_batching.custom_vmap
+    def g(*args):
+        return jax.vmap(f)(*args)
+
+    @g.def_vmap
+    def rule(axis_size, in_batched, *args):
+        def flat(x, batched):
+            x = x if batched else jnp.broadcast_to(x, (axis_size, *jnp.shape(x)))
+            return x.reshape((x.shape[0] * x.shape[1], *x.shape[2:]))
+
+        out = g(*jax.tree.map(flat, list(args), list(in_batched)))
+        unflat = lambda x: x.reshape((axis_size, x.shape[0] // axis_size, *x.shape[1:]))  # noqa: E731
+        out = jax.tree.map(unflat, out)
+        return out, jax.tree.map(lambda _: True, out)
+
+    return g
+
+
 def _where(mask: jax.Array, a, b):
     def pick(x, y):
         m = mask.reshape(mask.shape + (1,) * (x.ndim - mask.ndim))
@@ -59,7 +87,7 @@ class BatchedEnv:
 
     def reset(self, key: jax.Array) -> State:
         keys = jax.random.split(key, self.num_envs)
-        state = jax.vmap(self.env.reset)(keys)
+        state = folded_vmap(self.env.reset)(keys)
         zeros = jnp.zeros((self.num_envs,), jnp.int32)
         return self._decorate(state, zeros, zeros.astype(bool))
 
@@ -67,14 +95,14 @@ class BatchedEnv:
         """One step of every env. `t`, the batch's step index since the first reset, makes the
         reset condition static-shaped and unbatched ((t + 1) % episode_length == 0): episodes are
         synchronous, and under vmap a `cond` on a batched condition would run both branches."""
-        nxt = jax.vmap(self.env.step)(state, action)
+        nxt = folded_vmap(self.env.step)(state, action)
         count = state.info["step"] + 1
         trunc = count >= self.episode_length
         nxt = self._decorate(nxt, count, trunc)
 
         def reset_finished(s: State) -> State:
             keys = jax.vmap(lambda k: jax.random.split(k)[1])(s.info["rng"])
-            fresh = jax.vmap(self.env.reset)(keys)
+            fresh = folded_vmap(self.env.reset)(keys)
             info = dict(fresh.info)
             info.update({k: s.info[k] for k in TRANSITION_KEYS})
             info["step"] = jnp.zeros_like(count)

@@ -36,6 +36,7 @@ def main(argv=None) -> int:
         "--results", default=None, help="Markdown table to write (default OUT/RESULTS.md)"
     )
     a, extra = p.parse_known_args(argv)
+    extra = [x for x in extra if x != "--"]  # the rest goes to experiments.<env> as it is
 
     os.makedirs(a.out, exist_ok=True)
     share = f"{0.9 / len(a.agents):.2f}"

@@ -327,6 +327,27 @@ def test_rollout_is_finite_and_keeps_its_structure(rollout, resets):
     np.testing.assert_array_equal(traj["done"], 0.0)  # no terminal states before the limit
 
 
+def test_a_seed_vmap_of_the_batched_env_is_one_flat_batch(fast, resets):
+    """vmap over seeds of BatchedEnv.step (what multi-seed training runs) equals the step of the
+    same envs as one flat batch; nested vmaps of the MJX step miscompiled on the CPU before
+    `envs.wrappers.folded_vmap` folded the seed axis into the env axis."""
+    flat = jax.tree.map(lambda x: x[:4], resets)
+    seeds = jax.tree.map(lambda x: x.reshape(2, 2, *x.shape[1:]), flat)
+    action = jax.random.uniform(jax.random.PRNGKey(3), (4, 5), minval=-1.0, maxval=1.0)
+    t = jnp.int32(0)
+    by_seed = jax.jit(jax.vmap(BatchedEnv(fast, 2).step, in_axes=(0, 0, None)))(
+        seeds, action.reshape(2, 2, 5), t
+    )
+    one_batch = jax.jit(BatchedEnv(fast, 4).step)(flat, action, t)
+    for f in ("qpos", "qvel"):
+        np.testing.assert_allclose(
+            np.asarray(getattr(by_seed.data, f)).reshape(4, -1),
+            np.asarray(getattr(one_batch.data, f)),
+            atol=1e-5,
+        )
+    np.testing.assert_allclose(by_seed.obs.reshape(4, -1), one_batch.obs, atol=1e-5)
+
+
 def test_contact_cap_never_drops_a_touching_contact(fast, rollout):
     """`fast` passes only the 16 nearest contacts to the solver: exact while one of them (the
     farthest) is still outside its margin, so no contact within margin was left out."""
