@@ -11,6 +11,7 @@ process, so the ratios between them are like for like. The variants:
   only the K nearest contacts to the solver. Exact while at most K contacts are within margin at
   once (`python -m envs.bring_ball.fidelity --grasp N` counts them).
 - `itI/L`: Newton iterations / line-search iterations (`fast`: 10/10).
+- `dt5`: a 0.005 s timestep, 2 physics steps per 0.01 s control step (`fast`: 0.0025 s, 4).
 
     python -m benchmarks.physics_sweep --model-dir exported_models/bring_ball --num-envs 4096
 
@@ -36,6 +37,8 @@ VARIANTS = {
     "fast+uncapped": {"max_contact_points": None},
     "fast+cap8": {"max_contact_points": 8},
     "fast+it5/5": {"iterations": 5, "ls_iterations": 5},
+    "fast+dt5": {"timestep": 0.005},
+    "fast+dt5+it5/5": {"timestep": 0.005, "iterations": 5, "ls_iterations": 5},
     "fidelity": {},
     "fidelity+cap24": {"max_contact_points": 24},
 }
