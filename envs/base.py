@@ -145,6 +145,22 @@ class Env(abc.ABC):
     def step(self, state: State, action: jax.Array) -> State:
         """One control step with `action` in [-1, 1]^A."""
 
+    def arrive(self, data: Any, info: dict, values_prev: jax.Array | None = None):
+        """(reward, metrics, info) of arriving at the physics state `data`, for envs that read
+        `stage_values(data)` and `count_cell(data)` from it: Def. 5 reward and Def. 6 subtask
+        rewards from `values_prev` (the stage values of the state left; None at a reset: zero
+        rewards), and `info` with this state's stage values, subtask rewards and count cell."""
+        values = self.stage_values(data)
+        prev = values if values_prev is None else values_prev
+        reward, subtask_rewards, metrics = transition_fields(self.task, prev, values)
+        info = {
+            **info,
+            "stage_values": values,
+            "subtask_rewards": subtask_rewards,
+            "count_cell": self.count_cell(data),
+        }
+        return reward, metrics, info
+
     def validate(self) -> None:
         """Check the published option specs against the layout, the task and the action size."""
         if len(self.options) != self.task.num_stages:

@@ -85,3 +85,18 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
     assert os.listdir(os.path.join(run, "checkpoints")) and os.path.exists(f"{run}/eval.json")
     with pytest.raises(SystemExit, match="--time-limit must be positive"):
         run_main([*argv, "--time-limit", "0"], monkeypatch)
+
+
+def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
+    """experiments.reproduce: one process per agent, then the figures and the results table."""
+    from experiments import reproduce
+
+    out = tmp_path / "repro"
+    argv = ["--env", "switches", "--agents", "options-chain", "sac", "--seeds", "1"]
+    argv += ["--num-envs", "4", "--total-steps", "80", "--preset", "fast", "--out", str(out)]
+    argv += ["--chunk-steps", "20", "--eval-episodes", "1", "--override", "batch_size=8"]
+    argv += ["buffer_size=256", "learning_starts=8"]
+    assert reproduce.main(argv) == 0
+    assert {"max_task_potential.png", "episode_return.png"} <= set(os.listdir(out / "figures"))
+    text = (out / "RESULTS.md").read_text()
+    assert "| switches | options-chain | 1 | 80 |" in text and "| switches | sac | 1 | 80 |" in text

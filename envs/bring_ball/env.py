@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from envs import mjx_tree_barrier
-from envs.base import Env, State, replace_config, transition_fields
+from envs.base import Env, State, replace_config
 from envs.bring_ball import options as options_lib
 from envs.bring_ball import task as task_lib
 from envs.bring_ball.contact_check import ContactPairs
@@ -88,14 +88,7 @@ class BringBall(Env):
         data, _ = initial_data(
             self.ix, self._reset_cfg, self._reset_pairs, self.mjx_model, self._data0, key
         )
-        values = self.stage_values(data)
-        reward, subtask_rewards, metrics = transition_fields(self.task, values, values)
-        info = {
-            "rng": rng,
-            "stage_values": values,
-            "subtask_rewards": subtask_rewards,
-            "count_cell": self.count_cell(data),
-        }
+        reward, metrics, info = self.arrive(data, {"rng": rng})
         zero = jnp.zeros((), jnp.float32)
         return State(data, observe(self.ix, data), reward, zero, metrics, info)
 
@@ -104,16 +97,7 @@ class BringBall(Env):
         data = state.data.replace(ctrl=ctrl)
         data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
         data = mjx.kinematics(self.mjx_model, data)
-        values = self.stage_values(data)
-        reward, subtask_rewards, metrics = transition_fields(
-            self.task, state.info["stage_values"], values
-        )
-        info = dict(state.info)
-        info.update(
-            stage_values=values,
-            subtask_rewards=subtask_rewards,
-            count_cell=self.count_cell(data),
-        )
+        reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
         done = jnp.zeros((), jnp.float32)
         return state.replace(
             data=data, obs=observe(self.ix, data), reward=reward, done=done,

@@ -23,7 +23,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs import mjx_tree_barrier
-from envs.base import Env, State, replace_config, transition_fields
+from envs.base import Env, State, replace_config
 from envs.door import options as options_lib
 from envs.door import osc
 from envs.door import task as task_lib
@@ -90,32 +90,15 @@ class Door(Env):
     def reset(self, key: jax.Array) -> State:
         key, rng = jax.random.split(key)
         data, posture = initial_data(self.ix, self._reset_cfg, self.mjx_model, self._data0, key)
-        values = self.stage_values(data)
-        reward, subtask_rewards, metrics = transition_fields(self.task, values, values)
+        reward, metrics, info = self.arrive(data, {"rng": rng, "posture": posture})
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
-        info = {
-            "rng": rng,
-            "stage_values": values,
-            "subtask_rewards": subtask_rewards,
-            "count_cell": self.count_cell(data),
-            "posture": posture,
-        }
         zero = jnp.zeros((), jnp.float32)
         return State(data, observe(self.ix, data), reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
         data = self.physics_step(state.data, action, state.info["posture"])
-        values = self.stage_values(data)
-        reward, subtask_rewards, metrics = transition_fields(
-            self.task, state.info["stage_values"], values
-        )
+        reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
-        info = dict(state.info)
-        info.update(
-            stage_values=values,
-            subtask_rewards=subtask_rewards,
-            count_cell=self.count_cell(data),
-        )
         done = jnp.zeros((), jnp.float32)
         return state.replace(
             data=data, obs=observe(self.ix, data), reward=reward, done=done,
