@@ -1,17 +1,20 @@
 """`BringBall`: DM Control's manipulator bring_ball as the thesis modified it (Section 4.1), in MJX.
 
 One control step is 0.01 s: the action (5 motors, [-1, 1], clipped) is held for the physics
-config's substeps, then `mjx.kinematics` brings positions up to date with the new `qpos` (as
-dm_control's `mj_step1` after `mj_step2`), and the observation (Table 4.1), the stage values of
-s' and the count cell are read once. Time limit and auto-reset are `envs.wrappers.BatchedEnv`'s.
+config's substeps (the touch sensors evaluated in the last one only: they are read once), then
+`mjx.kinematics` brings positions up to date with the new `qpos` (as dm_control's `mj_step1`
+after `mj_step2`), and the observation (Table 4.1), the stage values of s' and the count cell are
+read once. Time limit and auto-reset are `envs.wrappers.BatchedEnv`'s.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import jax
 import jax.numpy as jnp
+import mujoco
 from mujoco import mjx
 
 from envs import mjx_tree_barrier
@@ -56,6 +59,11 @@ class BringBall(Env):
 
         self.mj_model = load_model(cfg.physics, cfg.model_dir)
         self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+        # The touch sensors are read once per control step, after the last physics step: the
+        # others run with sensors off (they are readouts; the dynamics do not depend on them).
+        quiet = copy.copy(self.mj_model)
+        quiet.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        self._mjx_model_no_sensors = mjx.put_model(quiet, impl="jax")
         self._data0 = mjx.make_data(self.mjx_model)
         # Reset candidates are checked against every pair of the full-contact model (one
         # distribution for both physics configs).
@@ -95,7 +103,9 @@ class BringBall(Env):
     def step(self, state: State, action: jax.Array) -> State:
         ctrl = jnp.clip(action, -1.0, 1.0).astype(state.data.ctrl.dtype)
         data = state.data.replace(ctrl=ctrl)
-        data = jax.lax.fori_loop(0, self.n_substeps, lambda _, d: mjx.step(self.mjx_model, d), data)
+        quiet = lambda _, d: mjx.step(self._mjx_model_no_sensors, d)  # noqa: E731
+        data = jax.lax.fori_loop(0, self.n_substeps - 1, quiet, data)
+        data = mjx.step(self.mjx_model, data)
         data = mjx.kinematics(self.mjx_model, data)
         reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
         done = jnp.zeros((), jnp.float32)
