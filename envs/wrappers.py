@@ -100,9 +100,13 @@ class BatchedEnv:
         trunc = count >= self.episode_length
         nxt = self._decorate(nxt, count, trunc)
 
+        # A cond on a batched condition (t None under an outer vmap) hands its branches batched
+        # constants, which a custom batching rule refuses: its reset is vmapped plainly.
+        batched_reset = jax.vmap if t is None else folded_vmap
+
         def reset_finished(s: State) -> State:
             keys = jax.vmap(lambda k: jax.random.split(k)[1])(s.info["rng"])
-            fresh = folded_vmap(self.env.reset)(keys)
+            fresh = batched_reset(self.env.reset)(keys)
             info = dict(fresh.info)
             info.update({k: s.info[k] for k in TRANSITION_KEYS})
             info["step"] = jnp.zeros_like(count)
