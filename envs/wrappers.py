@@ -22,7 +22,7 @@ def folded_vmap(f):
     """`jax.vmap(f)` over a leading batch axis, which an outer vmap (seeds, shards) folds into.
 
     Under `vmap(vmap(f))` XLA sees every op of the MJX step with two batch dimensions: it runs
-    them slower than the same ops with one (2.2x on the CPU for one seed) and its CPU backend
+    them slower than the same ops with one (about 2x on the CPU, one seed) and its CPU backend
     miscompiles one of them (an HLO verifier error in MJX's touch sensor, jax 0.10). The custom
     batching rule turns an outer vmap of size S over an inner batch of E into one vmap over S*E,
     so MJX only ever sees one batch axis. The inputs are pure pytrees; unbatched ones are

@@ -50,9 +50,9 @@ def init_fn(learner: Learner, mesh: Mesh | None = None):
 
 
 def _squeezed(f):
-    """f over a unit leading axis, run on the squeezed state and expanded back. A vmap of size
-    one is not free: XLA batches the chunk's gathers, scatters and conditionals all the same, which
-    measured 2.2x slower on the CPU than the plain chunk (benchmarks/RESULTS.md)."""
+    """f over a unit leading axis, run on the squeezed state and expanded back: a vmap of size
+    one still batches every gather, scatter and conditional of the chunk, so one seed (or one
+    shard) compiles to the plain chunk instead."""
 
     def g(ts, t0):
         out = f(jax.tree.map(lambda x: x[0], ts), t0)
