@@ -49,39 +49,13 @@ def init_fn(learner: Learner, mesh: Mesh | None = None):
     return jax.jit(f, out_shardings=NamedSharding(mesh, PartitionSpec(SHARD_AXIS)))
 
 
-def _squeezed(f):
-    """f over a unit leading axis, run on the squeezed state and expanded back: a vmap of size
-    one still batches every gather, scatter and conditional of the chunk, so one seed (or one
-    shard) compiles to the plain chunk instead."""
-
-    def g(ts, t0):
-        out = f(jax.tree.map(lambda x: x[0], ts), t0)
-        return jax.tree.map(lambda x: x[None], out)
-
-    return g
-
-
-def _over_seeds(chunk):
-    """The chunk over the seed axis: vmapped for several seeds, squeezed for one."""
-    vmapped = jax.vmap(chunk, in_axes=(0, None))
-
-    def f(ts, t0):
-        if jax.tree.leaves(ts)[0].shape[0] == 1:
-            return _squeezed(chunk)(ts, t0)
-        return vmapped(ts, t0)
-
-    return f
-
-
 def chunk_fn(learner: Learner, mesh: Mesh | None = None):
     """(state [D, S, ...], t0) -> (state, metrics [D, S, ...]): one chunk of every shard and
     seed; `t0` (int32 scalar) is the vectorised-step index at the chunk's start. The input is not
     donated: a fresh state holds aliased leaves (the target critics are the critics, the reset's
     `final_obs` is its `obs`), which XLA refuses to donate twice."""
-    per_shard = _over_seeds(learner.chunk)
+    per_shard = jax.vmap(learner.chunk, in_axes=(0, None))  # over seeds
     if mesh is None or learner.num_shards == 1:
-        if learner.num_shards == 1:  # no collectives: the unit shard axis is squeezed, not vmapped
-            return jax.jit(_squeezed(per_shard))
         f = jax.vmap(per_shard, in_axes=(0, None), axis_name=SHARD_AXIS)
         return jax.jit(f)
     if mesh.devices.size != learner.num_shards:
