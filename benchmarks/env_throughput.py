@@ -35,6 +35,17 @@ RESULTS = pathlib.Path(
 )
 
 
+def random_rollout(env, state, key: jax.Array, steps: int):
+    """`steps` steps of the batched env `env` (a `BatchedEnv`) under uniform random actions in
+    one `lax.scan`; returns the last state."""
+
+    def body(s, k):
+        a = jax.random.uniform(k, (env.num_envs, env.env.action_size), minval=-1.0, maxval=1.0)
+        return env.step(s, a), None
+
+    return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
+
+
 def mjx_steps_per_second(
     physics: str, num_envs: int, steps: int, model_dir: str | None, env_name: str = "bring_ball"
 ) -> float:
@@ -43,15 +54,7 @@ def mjx_steps_per_second(
     from envs.wrappers import BatchedEnv
 
     env = BatchedEnv(envs.make(env_name, physics=physics, model_dir=model_dir), num_envs)
-
-    @jax.jit
-    def run(state, key):
-        def body(s, k):
-            a = jax.random.uniform(k, (num_envs, env.env.action_size), minval=-1.0, maxval=1.0)
-            return env.step(s, a), None
-
-        return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
-
+    run = jax.jit(lambda state, key: random_rollout(env, state, key, steps))
     state = jax.block_until_ready(jax.jit(env.reset)(jax.random.PRNGKey(0)))
     state = jax.block_until_ready(run(state, jax.random.PRNGKey(1)))  # compile + warm-up
     start = time.perf_counter()

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 from mujoco.mjx._src import collision_driver, constraint, forward, smooth, solver
 
 import envs
+from benchmarks.env_throughput import random_rollout
 from benchmarks.record import device_name
 from envs.wrappers import BatchedEnv
 
@@ -65,16 +66,9 @@ def main():
     benv = BatchedEnv(env, a.num_envs)
     m = env.mjx_model
 
-    @jax.jit
-    def rollout(key):
-        def body(s, k):
-            act = jax.random.uniform(k, (a.num_envs, env.action_size), minval=-1.0, maxval=1.0)
-            return benv.step(s, act), None
-
-        k0, k1 = jax.random.split(key)
-        return jax.lax.scan(body, benv.reset(k0), jax.random.split(k1, a.warm_steps))[0]
-
-    state = jax.block_until_ready(rollout(jax.random.PRNGKey(0)))
+    start = jax.jit(benv.reset)(jax.random.PRNGKey(0))
+    rollout = jax.jit(lambda s, k: random_rollout(benv, s, k, a.warm_steps))
+    state = jax.block_until_ready(rollout(start, jax.random.PRNGKey(1)))
     d = state.data
     print(f"device: {device_name()}; {a.env} {a.physics}, {a.num_envs} envs")
     print(f"nefc {d._impl.efc_J.shape[-2]}, ncon {d._impl.contact.dist.shape[-1]}")
