@@ -276,12 +276,15 @@ def _logged_train_seconds(run_dir: str) -> float:
     return float(rows[-1].get("perf/train_s", 0.0)) if rows else 0.0
 
 
-def save_evaluation(run_dir: str, summary: dict, traj: dict, option_names) -> None:
-    """eval.json (the summary) and eval.npz (the trajectories [S, T, E, ...] for the figures)."""
-    with open(os.path.join(run_dir, "eval.json"), "w") as f:
+def save_evaluation(
+    run_dir: str, summary: dict, traj: dict, option_names, suffix: str = ""
+) -> None:
+    """eval<suffix>.json (the summary) and eval<suffix>.npz (the trajectories [S, T, E, ...] for
+    the figures); the suffix names another physics config than the run's (`_fidelity`)."""
+    with open(os.path.join(run_dir, f"eval{suffix}.json"), "w") as f:
         json.dump(summary, f, indent=2)
     np.savez_compressed(
-        os.path.join(run_dir, "eval.npz"),
+        os.path.join(run_dir, f"eval{suffix}.npz"),
         option=traj["option"],
         task_potential=traj["task_potential"],
         stage_values=traj["stage_values"],

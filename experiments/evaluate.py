@@ -4,6 +4,11 @@ Rebuilds the env and learner from the run's `config.json`, restores the last che
 deterministic evaluation episodes (mean actions, greedy π_Ω, Bernoulli terminations) for every
 seed, and writes `eval.json` / `eval.npz` (max task potential, return, partition score, option
 use) and, with `--video`, an option-annotated video of seed 0's first episode.
+
+`--physics NAME` evaluates the same parameters under another physics config of the env, e.g. a
+bring_ball policy trained under `fast` checked under dm_control's `fidelity`: the fast config is
+fit for training only if what it trains still works under the reference physics. Its files are
+`eval_<NAME>.json` / `.npz` (and `eval_episode_<NAME>`), next to the run's own `eval.json`.
 """
 
 from __future__ import annotations
@@ -48,6 +53,11 @@ def main(argv=None):
     p.add_argument(
         "--models", default=None, help="exported models folder (see envs.make_simulated)"
     )
+    p.add_argument(
+        "--physics",
+        default=None,
+        help="evaluate under this physics config (default: the run's own); writes eval_<NAME>.*",
+    )
     a = p.parse_args(argv)
 
     config_path = os.path.join(a.run, "config.json")
@@ -62,14 +72,29 @@ def main(argv=None):
     run = config["Run"]
     agent = AgentConfig(**_tuples(config["AgentConfig"]))
     train = TrainConfig(**config["TrainConfig"])
-    env = envs.make_simulated(run["env"], run["physics"], a.models)
+    physics = a.physics or run["physics"]
+    if physics != run["physics"] and run["env"] not in envs.SIMULATED:
+        raise SystemExit(f"error: {run['env']!r} has no physics configs (--physics {physics!r})")
+    try:
+        env = envs.make_simulated(run["env"], physics, a.models)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    suffix = "" if physics == run["physics"] else f"_{physics}"
     learner = Learner(env, agent, train, num_shards=run.get("devices", 1))
-    like = distributed.init(learner, jax.random.split(jax.random.PRNGKey(0), train.num_seeds))
+    # The checkpoint holds the env states of the run's own physics (their contact arrays differ
+    # between configs): restore into that structure, then evaluate only the networks.
+    trained = learner
+    if suffix:
+        trained_env = envs.make_simulated(run["env"], run["physics"], a.models)
+        trained = Learner(trained_env, agent, train, num_shards=learner.num_shards)
+    keys = jax.random.split(jax.random.PRNGKey(0), train.num_seeds)
+    like = jax.eval_shape(lambda k: distributed.init(trained, k), keys)
     ts, chunk = checkpoint.load(ckpt, like, config_json)
     episodes = a.episodes or train.eval_episodes
     summary, traj = evaluate_run(learner, ts, episodes, jax.random.PRNGKey(a.seed))
     summary["checkpoint_chunk"] = chunk
-    save_evaluation(a.run, summary, traj, learner.spec.names)
+    summary["eval/physics"] = physics
+    save_evaluation(a.run, summary, traj, learner.spec.names, suffix)
     print(json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}, indent=2))
 
     if a.video:
@@ -87,7 +112,7 @@ def main(argv=None):
         frames = video.annotate(
             frames, one["option"][:t, 0], one["task_potential"][:t, 0], learner.spec.names
         )
-        path = video.write(frames, os.path.join(a.run, "eval_episode"), fps=25)
+        path = video.write(frames, os.path.join(a.run, f"eval_episode{suffix}"), fps=25)
         print(f"video: {path}")
     return summary
 

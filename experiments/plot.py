@@ -33,13 +33,20 @@ def load_run(run_dir: str) -> dict:
     if os.path.exists(os.path.join(run_dir, "eval.json")):
         with open(os.path.join(run_dir, "eval.json")) as f:
             summary = json.load(f)
+    other = {}  # physics -> summary of `experiments.evaluate --physics NAME`
+    for name in sorted(os.listdir(run_dir)):
+        if name.startswith("eval_") and name.endswith(".json"):
+            with open(os.path.join(run_dir, name)) as f:
+                other[name[len("eval_") : -len(".json")]] = json.load(f)
     return {
         "dir": run_dir,
         "agent": config["AgentConfig"]["execution"],
         "env": config.get("Run", {}).get("env", "?"),
+        "physics": config.get("Run", {}).get("physics"),
         "rows": rows,
         "eval": evaluation,
         "eval_summary": summary,
+        "eval_other_physics": other,
     }
 
 

@@ -8,6 +8,10 @@ until the seed mean first reaches 80 % of the upper bound, the evaluation's part
 the final episode return, and the evaluation's max potential. Then each claim of the thesis is
 marked reproduced or not, with the numbers it rests on; a claim whose runs are missing is marked
 "not run", and one whose numbers are missing (no training episode finished) "undetermined".
+
+Runs evaluated under another physics config as well (`experiments.evaluate RUN --physics
+fidelity`) get a physics check: the evaluation's max potential under the training physics and
+under the other one, and whether the trained behaviour holds (within 10 % of the upper bound).
 """
 
 from __future__ import annotations
@@ -79,6 +83,27 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
     return out
 
 
+def physics_checks(runs: list[dict]) -> list[dict]:
+    """Per (env, agent, other physics): eval max potential under the training physics and the
+    other one, means over the runs' seeds; `holds` if the other is within SIMILAR of the bound."""
+    groups: dict[tuple, list[tuple[float, float]]] = {}
+    for r in runs:
+        own = (r["eval_summary"] or {}).get("eval/max_task_potential")
+        for physics, summary in r.get("eval_other_physics", {}).items():
+            if own is not None and "eval/max_task_potential" in summary:
+                key = (r["env"], r["agent"], r["physics"], physics)
+                groups.setdefault(key, []).append((own, summary["eval/max_task_potential"]))
+    out = []
+    for (env, agent, trained, other), pairs in sorted(groups.items()):
+        own, then = np.mean(np.array(pairs), axis=0).tolist()
+        bound = UPPER_BOUND.get(env, float("nan"))
+        out.append({
+            "env": env, "agent": agent, "trained": trained, "other": other, "runs": len(pairs),
+            "own": own, "then": then, "holds": then >= own - SIMILAR * bound,
+        })  # fmt: skip
+    return out
+
+
 def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
     """(claim, verdict, evidence) for each of the thesis's Chapter 4 claims."""
     out = []
@@ -132,7 +157,7 @@ def _fmt_steps(t: dict) -> str:
     return ", ".join(f"{a} {'never' if v is None else f'{v:,}'}" for a, v in t.items())
 
 
-def markdown(table, claim_rows, sources: list[str]) -> str:
+def markdown(table, claim_rows, sources: list[str], checks: list[dict] = ()) -> str:
     lines = [
         "| env | agent | seeds | env steps | final max potential | steps to 80 % | "
         "wall-clock to 80 % | partition score | final return | eval max potential |",
@@ -151,6 +176,18 @@ def markdown(table, claim_rows, sources: list[str]) -> str:
             )
     lines += ["", "| claim of the thesis | verdict | evidence |", "| --- | --- | --- |"]
     lines += [f"| {c} | {v} | {e} |" for c, v, e in claim_rows]
+    if checks:
+        lines += [
+            "",
+            "| env | agent | trained under | evaluated under | eval max potential (trained "
+            "physics) | eval max potential (other) | trained behaviour |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        lines += [
+            f"| {c['env']} | {c['agent']} | {c['trained']} | {c['other']} | {c['own']:.1f} | "
+            f"{c['then']:.1f} | {'holds' if c['holds'] else 'does not hold'} |"
+            for c in checks
+        ]
     lines += ["", "Runs: " + ", ".join(f"`{os.path.basename(s.rstrip('/'))}`" for s in sources)]
     return "\n".join(lines) + "\n"
 
@@ -166,7 +203,7 @@ def main(argv=None) -> str:
         raise SystemExit(f"error: not run folders (no metrics.jsonl): {missing}")
     runs = [load_run(r) for r in a.runs]
     table = summarize(runs, a.last)
-    text = markdown(table, claims(table), a.runs)
+    text = markdown(table, claims(table), a.runs, physics_checks(runs))
     if a.out:
         with open(a.out, "w") as f:
             f.write(text)

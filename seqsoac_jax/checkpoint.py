@@ -62,7 +62,8 @@ def config_differences(saved: dict, now: dict) -> list[str]:
 
 
 def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
-    """Restore a checkpoint into the structure of `like`; refuse one of another config."""
+    """Restore a checkpoint into the structure of `like` (arrays, or `jax.eval_shape` structs);
+    refuse one of another config."""
     with open(os.path.join(path, META)) as f:
         meta = json.load(f)
     diff = config_differences(meta["config"], json.loads(config_json))
@@ -70,11 +71,15 @@ def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
         raise ValueError(
             f"checkpoint {path} was written by another config (differs in: {', '.join(diff)})"
         )
-    target = {k: np.zeros(x.shape, x.dtype) for k, x in _payload(like).items()}
+    target = {
+        _key(i): np.zeros(x.shape, x.dtype)
+        for i, x in enumerate(jax.tree.leaves(like))
+        if np.prod(x.shape) > 0
+    }
     with ocp.StandardCheckpointer() as ckptr:
         saved = ckptr.restore(os.path.abspath(os.path.join(path, "state")), target)
     leaves, treedef = jax.tree.flatten(like)
-    restored = [saved.get(_key(i), x) for i, x in enumerate(leaves)]
+    restored = [saved.get(_key(i), np.zeros(x.shape, x.dtype)) for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, [jax.numpy.asarray(x) for x in restored]), int(meta["chunk"])
 
 

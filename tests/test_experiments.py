@@ -100,3 +100,43 @@ def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
     assert {"max_task_potential.png", "episode_return.png"} <= set(os.listdir(out / "figures"))
     text = (out / "RESULTS.md").read_text()
     assert "| switches | options-chain | 1 | 80 |" in text and "| switches | sac | 1 | 80 |" in text
+
+
+def test_evaluate_under_another_physics(tmp_path):
+    """A bring_ball checkpoint written under `fast` evaluates under `fidelity`, whose env states
+    (contact arrays) differ in shape, into eval_fidelity.*; the run's own eval.json stays apart.
+    The trajectories differ from those under `fast`: the physics config did change."""
+    import jax
+    import numpy as np
+
+    from experiments.common import build
+    from seqsoac_jax import checkpoint, distributed
+
+    overrides = ("buffer_size=64", "batch_size=8", "learning_starts=8", "actor_hidden=(16,)")
+    overrides += ("critic_hidden=(16,)", "termination_hidden=(8,)")
+    args = Args(num_envs=2, total_steps=4, chunk_steps=2, eval_episodes=1, override=overrides)
+    _, learner, config_json = build("bring_ball", args)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(config_json)
+    keys = jax.random.split(jax.random.PRNGKey(0), 1)
+    like = jax.eval_shape(lambda k: distributed.init(learner, k), keys)
+    rng = np.random.default_rng(0)
+    fill = lambda x: (  # noqa: E731  random networks, so that the actions are not all zero
+        (0.3 * rng.standard_normal(x.shape)).astype(x.dtype)
+        if np.issubdtype(x.dtype, np.floating)
+        else np.zeros(x.shape, x.dtype)
+    )
+    checkpoint.save(str(run), 2, jax.tree.map(fill, like), config_json)
+
+    with pytest.raises(SystemExit, match="unknown physics 'nonsense'"):
+        evaluate.main([str(run), "--physics", "nonsense"])
+    fidelity = evaluate.main([str(run), "--physics", "fidelity"])
+    assert fidelity["eval/physics"] == "fidelity" and fidelity["checkpoint_chunk"] == 2
+    assert {"eval_fidelity.json", "eval_fidelity.npz"} <= set(os.listdir(run))
+    assert not (run / "eval.json").exists()
+    evaluate.main([str(run)])
+    own = np.load(run / "eval.npz")["task_potential"]
+    other = np.load(run / "eval_fidelity.npz")["task_potential"]
+    assert own.shape == other.shape and np.all(np.isfinite(other))
+    assert not np.allclose(own, other)

@@ -78,3 +78,25 @@ def test_claims_without_finished_episodes_are_undetermined():
     assert verdicts["bring_ball: the chain's option use is cleaner than option-critic's"] == (
         "not reproduced"  # partition scores of 1.0 each: evaluated, and not cleaner
     )
+
+
+def test_physics_check_compares_the_evaluations_under_both_configs():
+    runs = []
+    for seed_eval, fid in ((110.0, 104.0), (120.0, 112.0)):  # means 115 and 108: within 12.5
+        r = _run("bring_ball", "options-chain", np.ones((2, 1)), np.ones((2, 1)), 1.0)
+        r["physics"] = "fast"
+        r["eval_summary"]["eval/max_task_potential"] = seed_eval
+        r["eval_other_physics"] = {"fidelity": {"eval/max_task_potential": fid}}
+        runs.append(r)
+    sac = _run("bring_ball", "sac", np.ones((2, 1)), np.ones((2, 1)), 1.0)
+    sac["physics"] = "fast"
+    sac["eval_summary"]["eval/max_task_potential"] = 120.0
+    sac["eval_other_physics"] = {"fidelity": {"eval/max_task_potential": 60.0}}
+    (chain, sac_check) = report.physics_checks([*runs, sac])
+    assert (chain["runs"], chain["own"], chain["then"], chain["holds"]) == (2, 115.0, 108.0, True)
+    assert sac_check["holds"] is False  # 60 < 120 - 12.5
+    assert report.physics_checks(runs[:0]) == []
+    table = report.summarize(runs, last=1)
+    text = report.markdown(table, report.claims(table), ["a"], [chain, sac_check])
+    assert "| bring_ball | options-chain | fast | fidelity | 115.0 | 108.0 | holds |" in text
+    assert "| bring_ball | sac | fast | fidelity | 120.0 | 60.0 | does not hold |" in text
