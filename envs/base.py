@@ -145,21 +145,35 @@ class Env(abc.ABC):
     def step(self, state: State, action: jax.Array) -> State:
         """One control step with `action` in [-1, 1]^A."""
 
+    def task_state(self, data: Any) -> dict[str, jax.Array]:
+        """The task's named quantities (distances, gates' inputs) at the physics state `data`;
+        envs that use `arrive` define it."""
+        raise NotImplementedError(f"{type(self).__name__} does not read a task state from data")
+
+    def count_features(self, task_state: dict[str, jax.Array]) -> jax.Array:
+        """The count-bonus features (Eq. 2.16) of a task state; envs with `count_bins` define it."""
+        raise NotImplementedError(f"{type(self).__name__} has no count-bonus features")
+
+    def stage_values(self, data: Any) -> jax.Array:
+        """Each stage's value (potential or gate) at the physics state `data`."""
+        return self.task.stage_values(self.task_state(data))
+
     def arrive(self, data: Any, info: dict, values_prev: jax.Array | None = None):
-        """(reward, metrics, info) of arriving at the physics state `data`, for envs that read
-        `stage_values(data)` and `count_cell(data)` from it: Def. 5 reward and Def. 6 subtask
-        rewards from `values_prev` (the stage values of the state left; None at a reset: zero
-        rewards), and `info` with this state's stage values, subtask rewards and count cell."""
-        values = self.stage_values(data)
+        """(reward, metrics, info) of arriving at the physics state `data`, for envs with a
+        `task_state(data)`: Def. 5 reward and Def. 6 subtask rewards from `values_prev` (the
+        stage values of the state left; None at a reset: zero rewards), and `info` with this
+        state's stage values, subtask rewards and count cell, all read from one task state."""
+        ts = self.task_state(data)
+        values = self.task.stage_values(ts)
         prev = values if values_prev is None else values_prev
         reward, subtask_rewards, metrics = transition_fields(self.task, prev, values)
-        info = {
-            **info,
-            "stage_values": values,
-            "subtask_rewards": subtask_rewards,
-            "count_cell": self.count_cell(data),
-        }
-        return reward, metrics, info
+        cell = (
+            jnp.zeros((), jnp.int32)
+            if self.count_bins is None
+            else self.count_bins.cell(self.count_features(ts))
+        )
+        info = {**info, "stage_values": values, "subtask_rewards": subtask_rewards}
+        return reward, metrics, {**info, "count_cell": cell}
 
     def validate(self) -> None:
         """Check the published option specs against the layout, the task and the action size."""

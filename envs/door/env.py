@@ -150,11 +150,8 @@ class Door(Env):
     def task_state(self, data) -> dict[str, jax.Array]:
         return task_state(self.ix, self.geometry, data)
 
-    def stage_values(self, data) -> jax.Array:
-        return self.task.stage_values(self.task_state(data))
-
-    def count_cell(self, data) -> jax.Array:
-        return self.count_bins.cell(task_lib.count_features(self.task_state(data)))
+    def count_features(self, task_state) -> jax.Array:
+        return task_lib.count_features(task_state)
 
 
 def _body_rot(m, body: int) -> np.ndarray:
