@@ -3,6 +3,7 @@
 #
 #   bash benchmarks/gpu_suite.sh goals  LOGDIR   # the issues' throughput goals
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
+#   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #
 # Needs the exported models in exported_models/ (python -m envs.bring_ball.model --export
 # exported_models/bring_ball; the same for envs.door.model). Each command has its own time
@@ -47,8 +48,18 @@ probes)
   run fidelity 90 python -m benchmarks.env_throughput --model-dir "$M/bring_ball" \
     --configs fidelity --num-envs 4096 --steps 20 --dm-control-steps 0
   ;;
+reproduce)
+  # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
+  # figures, the table and the physics check; the checkpoints (replay buffers: GBs) are dropped.
+  env=${3:-bring_ball}
+  run "reproduce_$env" 570 python -m experiments.reproduce --env "$env" --seeds 3 \
+    --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-210}" --out "$logs/repro_$env" --models "$M" \
+    --chunk-steps 100 --eval-episodes 4 --checkpoint-every 1000000 --no-tensorboard \
+    --override buffer_size=300000
+  rm -rf "$logs/repro_$env"/*/checkpoints
+  ;;
 *)
-  echo "unknown group $group (goals, probes)" >&2
+  echo "unknown group $group (goals, probes, reproduce)" >&2
   exit 2
   ;;
 esac

@@ -61,6 +61,9 @@ class Args:
     """stop training after this many seconds of training time (compile excluded, resumed runs
     included), checkpoint and evaluate; `--resume` continues it to --total-steps"""
     eval_episodes: int = 8
+    check_physics: str | None = None
+    """also evaluate the final networks under this physics config (e.g. bring_ball's fidelity,
+    to check what `fast` trained): eval_<NAME>.json / .npz beside eval.json"""
     override: tuple[str, ...] = ()
     """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
     tensorboard: bool = True
@@ -111,6 +114,10 @@ def build(env_name: str, args: Args):
         if devices > jax.device_count():
             raise ValueError(f"--devices {devices}: only {jax.device_count()} devices visible")
         learner = Learner(env, agent, train, num_shards=devices)
+        if args.check_physics is not None:
+            if env_name not in envs.SIMULATED:
+                raise ValueError(f"--check-physics: {env_name!r} has no physics configs")
+            envs.make_simulated(env_name, args.check_physics, args.models)  # a known name?
     except (ValueError, TypeError) as e:
         raise SystemExit(f"error: {e}") from None
     run_cfg = {
@@ -263,6 +270,14 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     summary, traj = evaluate_run(learner, ts, cfg.eval_episodes, key)
     save_evaluation(run_dir, summary, traj, learner.spec.names)
     print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
+    if args.check_physics is not None and args.check_physics != args.physics:
+        other_env = envs.make_simulated(env_name, args.check_physics, args.models)
+        other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
+        summary, traj = evaluate_run(other, ts, cfg.eval_episodes, key)  # the same networks
+        summary["eval/physics"] = args.check_physics
+        save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
+        brief = {k: v for k, v in summary.items() if "per_seed" not in k}
+        print(f"evaluation under {args.check_physics!r} physics:", json.dumps(brief))
     return run_dir
 
 

@@ -7,10 +7,11 @@ Each agent (options-chain, option-critic, sac) is one process of `experiments.<e
 `--seeds` vmapped seeds, and the three share the GPU (each gets a third of its memory, so their
 compiles overlap and their kernels interleave). Every run stops at `--total-steps` or after
 `--time-limit` seconds of training, checkpointed (resume any of them with `--resume`). Each run
-is then evaluated once more under the env's reference physics (`--check-physics`: dm_control's
-`fidelity` for bring_ball, `thesis` for the door), which tells whether what the fast physics
-trained still holds. Then `experiments.plot` draws Figs. 4.2-4.4 (4.7-4.9 for the door) and
-`experiments.report` writes the table, the claims' verdicts and the physics check.
+ends with its evaluation under the training physics and once more under the env's reference
+physics (`--check-physics`: dm_control's `fidelity` for bring_ball, `thesis` for the door),
+which tells whether what the fast physics trained still holds. Then `experiments.plot` draws
+Figs. 4.2-4.4 (4.7-4.9 for the door) and `experiments.report` writes the table, the claims'
+verdicts and the physics check.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ def main(argv=None) -> int:
     a, extra = p.parse_known_args(argv)
     extra = [x for x in extra if x != "--"]  # the rest goes to experiments.<env> as it is
 
+    check = a.check_physics or REFERENCE_PHYSICS.get(a.env, "none")
     os.makedirs(a.out, exist_ok=True)
     share = f"{0.9 / len(a.agents):.2f}"
     env = {**os.environ, "XLA_PYTHON_CLIENT_MEM_FRACTION": share}
@@ -59,6 +61,8 @@ def main(argv=None) -> int:
         cmd += ["--seeds", str(a.seeds), "--num-envs", str(a.num_envs)]
         cmd += ["--total-steps", str(a.total_steps), "--time-limit", str(a.time_limit)]
         cmd += ["--preset", a.preset, "--out", a.out, *extra]
+        if check != "none":
+            cmd += ["--check-physics", check]
         log = open(os.path.join(a.out, f"{a.env}__{agent}.log"), "w")
         print(" ".join(cmd[1:]), f"> {log.name}")
         procs.append((agent, subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)))
@@ -69,32 +73,11 @@ def main(argv=None) -> int:
     runs = [r for r in runs if os.path.isdir(r) and os.path.exists(os.path.join(r, "eval.json"))]
     if not runs:
         return 1
-    from experiments import evaluate, plot, report
+    from experiments import plot, report
 
-    check = a.check_physics or REFERENCE_PHYSICS.get(a.env, "none")
-    if check != "none":
-        models = _flag(extra, "--models")
-        for run in runs:
-            if plot.load_run(run)["physics"] == check:
-                continue  # trained under it: its own evaluation is the check
-            try:
-                evaluate.main([run, "--physics", check, *(["--models", models] if models else [])])
-            except (SystemExit, Exception) as e:  # the table is still worth writing
-                print(f"error: evaluating {run} under {check!r} physics failed: {e}")
-                failed.append(f"{os.path.basename(run)} under {check}")
     plot.main([*runs, "--out", os.path.join(a.out, "figures")])
     report.main([*runs, "--out", a.results or os.path.join(a.out, "RESULTS.md")])
     return 1 if failed else 0
-
-
-def _flag(argv: list[str], name: str) -> str | None:
-    """The value of `name VALUE` or `name=VALUE` in pass-through arguments, else None."""
-    for i, x in enumerate(argv):
-        if x == name and i + 1 < len(argv):
-            return argv[i + 1]
-        if x.startswith(name + "="):
-            return x.split("=", 1)[1]
-    return None
 
 
 if __name__ == "__main__":

@@ -70,6 +70,8 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
 
     text = report.main([run, "--out", str(tmp_path / "RESULTS.md")])
     assert "| switches | options-chain | 2 | 320 |" in text
+    with pytest.raises(SystemExit, match="'switches' has no physics configs"):
+        evaluate.main([run, "--physics", "fidelity"])
     assert all("perf/train_s" in r for r in rows)
     assert rows[2]["perf/train_s"] > rows[1]["perf/train_s"]  # resumed runs keep counting
 
@@ -102,41 +104,36 @@ def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
     assert "| switches | options-chain | 1 | 80 |" in text and "| switches | sac | 1 | 80 |" in text
 
 
-def test_evaluate_under_another_physics(tmp_path):
-    """A bring_ball checkpoint written under `fast` evaluates under `fidelity`, whose env states
-    (contact arrays) differ in shape, into eval_fidelity.*; the run's own eval.json stays apart.
-    The trajectories differ from those under `fast`: the physics config did change."""
-    import jax
+def test_bring_ball_trains_and_checks_the_fidelity_physics(tmp_path, monkeypatch):
+    """The learner on the MuJoCo task end to end: a tiny bring_ball run under `fast` with
+    --check-physics fidelity evaluates the final networks under both configs (their env states'
+    contact arrays differ in shape); `experiments.evaluate --physics fidelity` restores the
+    checkpoint into the trained config's state and gives the same numbers with the same key."""
     import numpy as np
 
-    from experiments.common import build
-    from seqsoac_jax import checkpoint, distributed
-
-    overrides = ("buffer_size=64", "batch_size=8", "learning_starts=8", "actor_hidden=(16,)")
-    overrides += ("critic_hidden=(16,)", "termination_hidden=(8,)")
-    args = Args(num_envs=2, total_steps=4, chunk_steps=2, eval_episodes=1, override=overrides)
-    _, learner, config_json = build("bring_ball", args)
-    run = tmp_path / "run"
-    run.mkdir()
-    (run / "config.json").write_text(config_json)
-    keys = jax.random.split(jax.random.PRNGKey(0), 1)
-    like = jax.eval_shape(lambda k: distributed.init(learner, k), keys)
-    rng = np.random.default_rng(0)
-    fill = lambda x: (  # noqa: E731  random networks, so that the actions are not all zero
-        (0.3 * rng.standard_normal(x.shape)).astype(x.dtype)
-        if np.issubdtype(x.dtype, np.floating)
-        else np.zeros(x.shape, x.dtype)
-    )
-    checkpoint.save(str(run), 2, jax.tree.map(fill, like), config_json)
+    argv = ["--num-envs", "2", "--chunk-steps", "2", "--total-steps", "4", "--out", str(tmp_path)]
+    argv += ["--eval-episodes", "1", "--check-physics", "fidelity", "--no-tensorboard"]
+    argv += ["--override", "buffer_size=64", "batch_size=2", "learning_starts=2"]
+    argv += ["actor_hidden=(16,)", "critic_hidden=(16,)", "termination_hidden=(8,)"]
+    monkeypatch.setattr(sys, "argv", ["experiments.bring_ball", *argv])
+    with pytest.raises(SystemExit, match="unknown physics 'nonsense'"):
+        monkeypatch.setattr(sys, "argv", ["x", *argv, "--check-physics", "nonsense"])
+        main("bring_ball", Args())
+    monkeypatch.setattr(sys, "argv", ["experiments.bring_ball", *argv])
+    run = main("bring_ball", Args())
+    own = json.load(open(os.path.join(run, "eval.json")))
+    fidelity = json.load(open(os.path.join(run, "eval_fidelity.json")))
+    assert fidelity["eval/physics"] == "fidelity" and np.isfinite(fidelity["eval/episode_return"])
+    traj = {
+        n: np.load(os.path.join(run, f"{n}.npz"))["task_potential"]
+        for n in ("eval", "eval_fidelity")
+    }
+    assert traj["eval"].shape == traj["eval_fidelity"].shape
+    assert not np.allclose(traj["eval"], traj["eval_fidelity"])  # the physics did change
 
     with pytest.raises(SystemExit, match="unknown physics 'nonsense'"):
-        evaluate.main([str(run), "--physics", "nonsense"])
-    fidelity = evaluate.main([str(run), "--physics", "fidelity"])
-    assert fidelity["eval/physics"] == "fidelity" and fidelity["checkpoint_chunk"] == 2
-    assert {"eval_fidelity.json", "eval_fidelity.npz"} <= set(os.listdir(run))
-    assert not (run / "eval.json").exists()
-    evaluate.main([str(run)])
-    own = np.load(run / "eval.npz")["task_potential"]
-    other = np.load(run / "eval_fidelity.npz")["task_potential"]
-    assert own.shape == other.shape and np.all(np.isfinite(other))
-    assert not np.allclose(own, other)
+        evaluate.main([run, "--physics", "nonsense"])
+    again = evaluate.main([run, "--physics", "fidelity", "--seed", "1"])  # main's key: seed + 1
+    assert again["eval/max_task_potential"] == pytest.approx(fidelity["eval/max_task_potential"])
+    assert again["eval/episode_return"] == pytest.approx(fidelity["eval/episode_return"])
+    assert own["eval/episode_return"] != fidelity["eval/episode_return"]
