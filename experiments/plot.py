@@ -16,6 +16,7 @@ import argparse
 import csv
 import json
 import os
+import warnings
 from collections import defaultdict
 
 import numpy as np
@@ -71,7 +72,8 @@ def smooth(y: np.ndarray, k: int) -> np.ndarray:
     out = np.full_like(y, np.nan)
     for i in range(y.shape[-1]):
         win = y[..., max(0, i - k + 1) : i + 1]
-        with np.errstate(all="ignore"):
+        with warnings.catch_warnings():  # an all-NaN window (no finished episode) stays NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
             out[..., i] = np.nanmean(win, axis=-1)
     return out
 
@@ -88,7 +90,8 @@ def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=
         w.writerow(["agent", "env_steps", "mean", "std", "seeds"])
         for agent, (steps, vals) in sorted(data.items()):
             vals = smooth(vals, smoothing)
-            with np.errstate(all="ignore"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
                 mean, std = np.nanmean(vals, 0), np.nanstd(vals, 0)
             ax.plot(steps, mean, label=agent)
             ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
