@@ -85,10 +85,14 @@ def parse_overrides(items) -> dict:
         if "=" not in item:
             raise SystemExit(f"error: override {item!r} is not of the form key=value")
         k, v = item.split("=", 1)
+        if k == "execution":
+            raise SystemExit("error: the execution model is --agent, not an override")
         try:
             out[k] = ast.literal_eval(v)
         except (ValueError, SyntaxError):
             out[k] = v
+        if isinstance(out[k], list):  # alpha=[1e-4,0,1e-3] means the tuple
+            out[k] = tuple(out[k])
     return out
 
 
@@ -98,6 +102,12 @@ def build(env_name: str, args: Args):
         raise SystemExit(f"error: unknown agent {args.agent!r}; choose one of {EXECUTION_MODELS}")
     if args.time_limit is not None and not args.time_limit > 0:
         raise SystemExit(f"error: --time-limit must be positive seconds, got {args.time_limit}")
+    if args.checkpoint_every < 1:
+        raise SystemExit(
+            f"error: --checkpoint-every must be >= 1 chunk, got {args.checkpoint_every}"
+        )
+    if env_name not in envs.SIMULATED and args.physics != Args.physics:
+        raise SystemExit(f"error: --physics: {env_name!r} has no physics configs")
     try:
         env = envs.make_simulated(env_name, args.physics, args.models)
         agent = preset(env_name, args.preset, args.agent, **parse_overrides(args.override))
@@ -217,21 +227,23 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         total=cfg.num_chunks, initial=start, unit="chunk", dynamic_ncols=True, mininterval=2.0
     )
     done_chunk = start
-    train_s = _logged_train_seconds(run_dir) if args.resume else 0.0
+    train_s = _truncate_log(run_dir, start * steps_per_chunk) if args.resume else 0.0
     try:
         for c in range(start, cfg.num_chunks):
             t = time.time()
-            ts, metrics = compiled(ts, jnp.int32(c * cfg.chunk_steps))
+            # `ts` and `done_chunk` change together, after the chunk has run: a Ctrl-C while it
+            # runs checkpoints the state before it, under its own chunk number.
+            new_ts, metrics = compiled(ts, jnp.int32(c * cfg.chunk_steps))
             metrics = jax.device_get(jax.tree.map(lambda x: x[0], metrics))  # same on every shard
-            dt = time.time() - t
-            train_s += dt
-            done_chunk = c + 1
-            m = seed_means(metrics)
             if not np.all(metrics["health/finite"]):
                 bad = np.flatnonzero(~np.asarray(metrics["health/finite"]).reshape(-1)).tolist()
                 raise FloatingPointError(
-                    f"NaN/inf in parameters or observations after chunk {done_chunk} (seeds {bad})"
+                    f"NaN/inf in parameters or observations in chunk {c + 1} (seeds {bad})"
                 )
+            ts, done_chunk = new_ts, c + 1
+            dt = time.time() - t
+            train_s += dt
+            m = seed_means(metrics)
             m["perf/env_steps_per_s"] = steps_per_chunk * cfg.num_seeds / dt
             m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
             m["perf/compile_s"] = compile_s
@@ -281,14 +293,21 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     return run_dir
 
 
-def _logged_train_seconds(run_dir: str) -> float:
-    """The training wall-clock of a run's last logged chunk (0 if it logged none)."""
+def _truncate_log(run_dir: str, env_steps: int) -> float:
+    """Drop the metrics rows past `env_steps` (chunks logged after the checkpoint a run resumes
+    from, e.g. before a crash: they are trained again) and return the training wall-clock of the
+    last row kept (0 if none)."""
     path = os.path.join(run_dir, "metrics.jsonl")
     if not os.path.exists(path):
         return 0.0
     with open(path) as f:
         rows = [json.loads(line) for line in f if line.strip()]
-    return float(rows[-1].get("perf/train_s", 0.0)) if rows else 0.0
+    kept = [r for r in rows if r["env_steps"] <= env_steps]
+    if len(kept) < len(rows):
+        with open(path, "w") as f:
+            f.writelines(json.dumps(r) + "\n" for r in kept)
+        print(f"dropped {len(rows) - len(kept)} logged chunks past the checkpoint")
+    return float(kept[-1].get("perf/train_s", 0.0)) if kept else 0.0
 
 
 def save_evaluation(

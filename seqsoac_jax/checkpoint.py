@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from typing import Any
 
 import jax
@@ -35,14 +36,26 @@ def latest(run_dir: str) -> str | None:
     return os.path.join(root, max(done, key=lambda d: int(d.split("_")[1])))
 
 
-def save(run_dir: str, chunk: int, state: Any, config_json: str) -> str:
-    """Write `state` after `chunk` chunks; the meta file is written last, marking it complete."""
+KEEP = 2  # checkpoints kept per run (each holds the replay buffers: GBs on a GPU run)
+
+
+def save(run_dir: str, chunk: int, state: Any, config_json: str, keep: int = KEEP) -> str:
+    """Write `state` after `chunk` chunks, then drop all but the newest `keep` checkpoints.
+
+    The meta file is written last and marks a checkpoint complete; one being overwritten (the
+    same chunk saved again) loses its meta file first, so a save cut short is never loaded."""
     path = os.path.abspath(os.path.join(run_dir, "checkpoints", f"ckpt_{chunk:08d}"))
+    if os.path.exists(os.path.join(path, META)):
+        os.remove(os.path.join(path, META))
     with ocp.StandardCheckpointer() as ckptr:
         ckptr.save(os.path.join(path, "state"), _payload(state), force=True)
         ckptr.wait_until_finished()
     with open(os.path.join(path, META), "w") as f:
         json.dump({"chunk": chunk, "config": json.loads(config_json)}, f, indent=2)
+    root = os.path.dirname(path)
+    done = sorted(d for d in os.listdir(root) if os.path.exists(os.path.join(root, d, META)))
+    for old in done[: max(0, len(done) - keep)]:
+        shutil.rmtree(os.path.join(root, old))
     return path
 
 

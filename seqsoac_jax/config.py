@@ -29,6 +29,28 @@ def per_option(value: PerOption, num_options: int, name: str) -> tuple[float, ..
     return value
 
 
+def _check_types(obj) -> None:
+    """Integers where the field is an int, numbers where it is a float (an override such as
+    `buffer_size=1e5` or `gamma='0.9'` fails here, by name, instead of deep inside jit)."""
+    for f in dataclasses.fields(obj):
+        v, name = getattr(obj, f.name), f"{type(obj).__name__}.{f.name}"
+        vals = v if isinstance(v, tuple) else (v,)
+        if f.type in ("int", "tuple[int, ...]"):
+            ok = all(isinstance(x, int) and not isinstance(x, bool) for x in vals)
+            kind = "an integer" if f.type == "int" else "a tuple of integers"
+        elif f.type in ("float", "PerOption", "float | None"):
+            ok = (v is None and "None" in f.type) or all(
+                isinstance(x, int | float) and not isinstance(x, bool) for x in vals
+            )
+            kind = "a number" + (
+                " or a tuple of numbers (one per option)" * (f.type == "PerOption")
+            )
+        else:
+            continue
+        if not ok:
+            raise ValueError(f"{name} must be {kind}, got {v!r}")
+
+
 def _check_positive(obj, names: Sequence[str], allow_zero: bool = False):
     for n in names:
         v = getattr(obj, n)
@@ -62,6 +84,7 @@ class AgentConfig:
     max_grad_norm: float | None = None
 
     def __post_init__(self):
+        _check_types(self)
         if self.execution not in EXECUTION_MODELS:
             raise ValueError(
                 f"unknown execution model {self.execution!r}; choose one of {EXECUTION_MODELS}"
@@ -83,8 +106,13 @@ class AgentConfig:
             raise ValueError(
                 f"batch_size {self.batch_size} is larger than the buffer ({self.buffer_size})"
             )
-        if self.learning_starts < 0:
-            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}")
+        if not 0 <= self.learning_starts <= self.buffer_size:
+            raise ValueError(
+                f"learning_starts must be in [0, buffer_size = {self.buffer_size}] (an option "
+                f"updates once its buffer holds that many), got {self.learning_starts}"
+            )
+        if self.max_grad_norm is not None and not self.max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {self.max_grad_norm}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,6 +127,7 @@ class TrainConfig:
     eval_episodes: int = 8
 
     def __post_init__(self):
+        _check_types(self)
         for n in ("num_envs", "total_steps", "chunk_steps", "num_seeds", "eval_episodes"):
             if getattr(self, n) <= 0:
                 raise ValueError(f"{n} must be positive, got {getattr(self, n)}")

@@ -153,4 +153,8 @@ def preset(env_name: str, name: str, execution: str, **overrides) -> AgentConfig
         raise ValueError(
             f"no preset {name!r} for env {env_name!r}; known for it: {known or 'none'}"
         ) from None
+    fields = {f.name for f in dataclasses.fields(AgentConfig)} - {"execution"}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise ValueError(f"unknown agent settings {unknown}; valid: {sorted(fields)}")
     return dataclasses.replace(factory(execution), **overrides)

@@ -54,6 +54,8 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     assert run_main([*common, "--total-steps", "320", "--resume", run], monkeypatch) == run
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert [r["env_steps"] for r in rows] == [80, 160, 240, 320]
+    kept = sorted(os.listdir(os.path.join(run, "checkpoints")))
+    assert kept == ["ckpt_00000003", "ckpt_00000004"]  # the newest checkpoint.KEEP
 
     summary = evaluate.main([run, "--video", "--episodes", "2"])
     assert 0.0 <= summary["eval/partition_score"] <= 1.0
@@ -87,6 +89,67 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
     assert os.listdir(os.path.join(run, "checkpoints")) and os.path.exists(f"{run}/eval.json")
     with pytest.raises(SystemExit, match="--time-limit must be positive"):
         run_main([*argv, "--time-limit", "0"], monkeypatch)
+
+
+def test_ctrl_c_and_a_crash_leave_a_run_that_resumes_cleanly(tmp_path, monkeypatch):
+    """Ctrl-C while chunk 3 runs checkpoints the state after chunk 2 under chunk 2 (not the
+    state being computed); rows logged past the checkpoint (a crash) are dropped on resume."""
+    import glob
+
+    import jax
+    import numpy as np
+
+    from seqsoac_jax import checkpoint
+
+    argv = [
+        "--num-envs",
+        "4",
+        "--chunk-steps",
+        "10",
+        "--total-steps",
+        "160",
+        "--out",
+        str(tmp_path),
+    ]
+    argv += ["--eval-episodes", "1", "--checkpoint-every", "10", "--no-tensorboard"]
+    argv += ["--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
+    real, calls = jax.device_get, []
+
+    def interrupted_in_chunk_3(x):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(x)
+
+    monkeypatch.setattr(jax, "device_get", interrupted_in_chunk_3)
+    with pytest.raises(SystemExit) as stop:
+        run_main(argv, monkeypatch)
+    monkeypatch.setattr(jax, "device_get", real)
+    assert stop.value.code == 130
+    (run,) = glob.glob(str(tmp_path / "switches__*"))
+    path = checkpoint.latest(run)
+    assert path.endswith("ckpt_00000002")
+    saved = json.load(open(os.path.join(path, checkpoint.META)))
+    assert saved["chunk"] == 2
+    import tyro
+
+    from experiments.common import build
+    from seqsoac_jax import distributed
+
+    _, learner, config_json = build("switches", tyro.cli(Args, args=argv))
+    keys = jax.random.split(jax.random.PRNGKey(0), 1)
+    like = jax.eval_shape(lambda k: distributed.init(learner, k), keys)
+    ts, _ = checkpoint.load(path, like, config_json)
+    assert np.all(np.asarray(ts.env_steps) == 2 * 10)  # the state after chunk 2, not 3
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["env_steps"] for r in rows] == [40, 80]
+
+    with open(os.path.join(run, "metrics.jsonl"), "a") as f:  # chunk 3 logged, then a crash
+        f.write(json.dumps({**rows[-1], "env_steps": 120, "perf/train_s": 1e6}) + "\n")
+    assert run_main([*argv, "--resume", run], monkeypatch) == run
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["env_steps"] for r in rows] == [40, 80, 120, 160]
+    assert rows[2]["perf/train_s"] < 1e5  # counted on from chunk 2's, not the dropped row's
 
 
 def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):

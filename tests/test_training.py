@@ -48,25 +48,31 @@ SMALL = AgentConfig(
 
 
 def test_resume_gives_the_same_run(tmp_path):
-    learner = Learner(Switches(), SMALL, TrainConfig(num_envs=4, chunk_steps=4, num_seeds=2))
+    """Stopped after chunk 2 of 4 and resumed: the same state and metrics. Episodes of 5 steps
+    and chunks of 4 put the stop inside an episode and the step-indexed auto-reset (t0) on both
+    sides of it, as `experiments` runs it."""
+    env = Switches(episode_length=5)
+    learner = Learner(env, SMALL, TrainConfig(num_envs=4, chunk_steps=4, num_seeds=2))
     init = jax.jit(jax.vmap(learner.init))
-    chunk = jax.jit(jax.vmap(learner.chunk))
+    chunk = jax.jit(jax.vmap(learner.chunk, in_axes=(0, None)))
+    t0 = lambda c: jax.numpy.int32(4 * c)  # noqa: E731
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
     cfg = to_json(learner.agent, learner.train_cfg)
 
     straight = init(keys)
-    for _ in range(4):
-        straight, m_straight = chunk(straight)
+    for c in range(4):
+        straight, m_straight = chunk(straight, t0(c))
+    assert np.all(np.asarray(m_straight["train/episodes"]) > 0)  # episodes ended after resuming
 
     stopped = init(keys)
-    for _ in range(2):
-        stopped, _ = chunk(stopped)
+    for c in range(2):
+        stopped, _ = chunk(stopped, t0(c))
     path = checkpoint.save(str(tmp_path), 2, stopped, cfg)
     del stopped
     resumed, at = checkpoint.load(checkpoint.latest(str(tmp_path)), init(keys), cfg)
     assert at == 2 and path.endswith("ckpt_00000002")
-    for _ in range(2):
-        resumed, m_resumed = chunk(resumed)
+    for c in range(2, 4):
+        resumed, m_resumed = chunk(resumed, t0(c))
 
     for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(resumed), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -87,6 +93,16 @@ def test_resume_gives_the_same_run(tmp_path):
         (Args(preset="nope"), "no preset 'nope'"),
         (Args(override=("batch_sise=5",)), "batch_sise"),
         (Args(override=("alpha=(1.0, 2.0)",), agent="options-chain"), "alpha has 2 entries"),
+        (Args(override=("alpha=[1.0, 2.0]",)), "alpha has 2 entries"),  # a list is the tuple
+        (Args(override=("buffer_size=1e5",)), r"buffer_size must be an integer, got 100000\.0"),
+        (Args(override=("gamma=high",)), "gamma must be a number, got 'high'"),
+        (Args(override=("max_grad_norm=-1",)), "max_grad_norm must be > 0 or None"),
+        (Args(override=("learning_starts=999999",)), r"learning_starts must be in \[0, buffer"),
+        (Args(override=("execution=sac",)), "is --agent, not an override"),
+        (Args(override=("batch_size",)), "not of the form key=value"),
+        (Args(checkpoint_every=0), "--checkpoint-every must be >= 1"),
+        (Args(physics="fidelity"), "'switches' has no physics configs"),
+        (Args(check_physics="fidelity"), "'switches' has no physics configs"),
     ],
 )
 def test_bad_input_is_one_clear_error(args, message):
