@@ -346,7 +346,10 @@ def evaluate_run(learner: Learner, ts, num_episodes: int, key) -> tuple[dict, di
         "eval/max_task_potential_std": float(max_pot.std()),
         "eval/max_task_potential/per_seed": [float(x) for x in max_pot],
         "eval/episode_return": float(traj["return"].mean()),
-        "eval/partition_score": float(np.mean([u["partitioned"].mean() for u in per_seed_use])),
+        # SAC has one option for the whole task: no partition to score.
+        "eval/partition_score": None
+        if learner.spec.execution == "sac"
+        else float(np.mean([u["partitioned"].mean() for u in per_seed_use])),
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
     }, traj

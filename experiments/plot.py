@@ -51,6 +51,22 @@ def load_run(run_dir: str) -> dict:
     }
 
 
+def load_runs(run_dirs: list[str]) -> list[dict]:
+    """The runs that have logged a chunk (one stopped in its first chunk has not: skipped with a
+    note); a clear error for a folder that is no run, or when none is left."""
+    missing = [r for r in run_dirs if not os.path.exists(os.path.join(r, "metrics.jsonl"))]
+    if missing:
+        raise SystemExit(f"error: not run folders (no metrics.jsonl): {missing}")
+    runs = [load_run(r) for r in run_dirs]
+    empty = [r["dir"] for r in runs if not r["rows"]]
+    if empty:
+        print(f"skipped, no logged chunk yet: {empty}")
+    runs = [r for r in runs if r["rows"]]
+    if not runs:
+        raise SystemExit("error: none of the runs has logged a chunk")
+    return runs
+
+
 def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """agent -> (env steps [T], values [seeds, T]) from the per-seed lists of `key`."""
     by_agent = defaultdict(list)
@@ -148,10 +164,7 @@ def main(argv=None):
     p.add_argument("--out", default=None, help="output folder (default: <first run>/figures)")
     p.add_argument("--smoothing", type=int, default=5, help="running-mean window in chunks")
     a = p.parse_args(argv)
-    missing = [r for r in a.runs if not os.path.exists(os.path.join(r, "metrics.jsonl"))]
-    if missing:
-        raise SystemExit(f"error: not run folders (no metrics.jsonl): {missing}")
-    runs = [load_run(r) for r in a.runs]
+    runs = load_runs(a.runs)
     out = a.out or os.path.join(a.runs[0], "figures")
     os.makedirs(out, exist_ok=True)
     env = runs[0]["env"]

@@ -3,11 +3,12 @@
     python -m experiments.report runs/bring_ball__* runs/door__* --out experiments/RESULTS.md
 
 Per (env, agent), over all seeds of all given runs: the final max composite task potential
-(mean ± std over seeds of the last `--last` logged chunks), env steps and training wall-clock
-until the seed mean first reaches 80 % of the upper bound, the evaluation's partition score and
-the final episode return, and the evaluation's max potential. Then each claim of the thesis is
-marked reproduced or not, with the numbers it rests on; a claim whose runs are missing is marked
-"not run", and one whose numbers are missing (no training episode finished) "undetermined".
+(mean ± std over seeds of the last `--last` logged chunks in which episodes ended), env steps
+and training wall-clock until the seed mean first reaches 80 % of the upper bound, the
+evaluation's partition score and the final episode return, and the evaluation's max potential.
+Then each claim of the thesis is marked reproduced or not, with the numbers it rests on; a claim
+whose runs are missing is marked "not run", and one whose numbers are missing (no training
+episode finished) "undetermined".
 
 Runs evaluated under another physics config as well (`experiments.evaluate RUN --physics
 fidelity`) get a physics check: the evaluation's max potential under the training physics and
@@ -22,7 +23,7 @@ import warnings
 
 import numpy as np
 
-from experiments.plot import UPPER_BOUND, curves, load_run
+from experiments.plot import UPPER_BOUND, curves, load_runs
 
 THRESHOLD = 0.8  # of the upper bound (the issue's "80 %")
 SIMILAR = 0.1  # final potentials within 10 % of the upper bound count as "similar"
@@ -37,6 +38,17 @@ def _train_seconds(run: dict) -> np.ndarray:
     sps = np.array([r["perf/env_steps_per_s"] for r in rows], np.float64)
     seeds = len(rows[0].get("train/max_task_potential/per_seed", [0]))
     return np.cumsum(np.diff(steps, prepend=0.0) * seeds / sps)
+
+
+def last_finite_mean(vals: np.ndarray, last: int) -> np.ndarray:
+    """Per row (seed), the mean of its last `last` finite values (chunks in which episodes
+    ended; with 100-step chunks of 500-step episodes only every 5th has any); NaN if none."""
+    out = np.full(vals.shape[0], np.nan)
+    for i, row in enumerate(vals):
+        row = row[np.isfinite(row)]
+        if row.size:
+            out[i] = row[-last:].mean()
+    return out
 
 
 def summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
@@ -54,20 +66,19 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
         potential = curves(env_runs, "train/max_task_potential")
         returns = curves(env_runs, "train/episode_return")
         for agent, (steps, vals) in potential.items():
+            final = last_finite_mean(vals, last)
             with np.errstate(all="ignore"):
-                final = np.nanmean(vals[:, -last:], axis=1)
                 mean = np.nanmean(vals, axis=0)
             hit = np.flatnonzero(mean >= THRESHOLD * bound)
             first = next(r for r in env_runs if r["agent"] == agent)
             seconds = _train_seconds(first)[: len(steps)]
             evals = [r["eval_summary"] for r in env_runs if r["agent"] == agent]
             partition = [e["eval/partition_score"] for e in evals if e]
+            partition = [x for x in partition if x is not None]  # None: SAC has no partition
             eval_max = [
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e
             ]
-            ret = returns[agent][1][:, -last:]
-            with np.errstate(all="ignore"):
-                final_return = float(np.nanmean(ret))
+            final_return = float(np.nanmean(last_finite_mean(returns[agent][1], last)))
             out.setdefault(env, {})[agent] = {
                 "seeds": vals.shape[0],
                 "env_steps": int(steps[-1]),
@@ -169,10 +180,11 @@ def markdown(table, claim_rows, sources: list[str], checks: list[dict] = ()) -> 
             sec = "—" if r["seconds_to_80"] is None else f"{r['seconds_to_80'] / 60:.1f} min"
             part = "—" if r["partition"] is None else f"{r['partition']:.2f}"
             ev = "—" if r.get("eval_max") is None else f"{r['eval_max']:.1f}"
+            final = f"{r['final']:.1f} ± {r['final_std']:.1f}" if np.isfinite(r["final"]) else "—"
+            ret = f"{r['final_return']:.1f}" if np.isfinite(r["final_return"]) else "—"
             lines.append(
                 f"| {env} | {agent} | {r['seeds']} | {r['env_steps']:,} | "
-                f"{r['final']:.1f} ± {r['final_std']:.1f} (of {r['bound']:g}) | {to80} | {sec} | "
-                f"{part} | {r['final_return']:.1f} | {ev} |"
+                f"{final} (of {r['bound']:g}) | {to80} | {sec} | {part} | {ret} | {ev} |"
             )
     lines += ["", "| claim of the thesis | verdict | evidence |", "| --- | --- | --- |"]
     lines += [f"| {c} | {v} | {e} |" for c, v, e in claim_rows]
@@ -195,13 +207,12 @@ def markdown(table, claim_rows, sources: list[str], checks: list[dict] = ()) -> 
 def main(argv=None) -> str:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+")
-    p.add_argument("--last", type=int, default=5, help="chunks averaged for the final figures")
+    p.add_argument(
+        "--last", type=int, default=5, help="chunks with finished episodes averaged at the end"
+    )
     p.add_argument("--out", default=None, help="write the Markdown here (default: print it)")
     a = p.parse_args(argv)
-    missing = [r for r in a.runs if not os.path.exists(os.path.join(r, "metrics.jsonl"))]
-    if missing:
-        raise SystemExit(f"error: not run folders (no metrics.jsonl): {missing}")
-    runs = [load_run(r) for r in a.runs]
+    runs = load_runs(a.runs)
     table = summarize(runs, a.last)
     text = markdown(table, claims(table), a.runs, physics_checks(runs))
     if a.out:

@@ -17,7 +17,6 @@ verdicts and the physics check.
 from __future__ import annotations
 
 import argparse
-import glob
 import os
 import subprocess
 import sys
@@ -37,7 +36,20 @@ def main(argv=None) -> int:
     p.add_argument("--num-envs", type=int, default=1024)
     p.add_argument("--total-steps", type=int, default=500_000_000)
     p.add_argument("--time-limit", type=float, default=1800.0, help="training seconds per agent")
-    p.add_argument("--preset", default="gpu")
+    p.add_argument("--preset", default=None, help="default: gpu (switches: fast)")
+    p.add_argument(
+        "--chunk-steps",
+        type=int,
+        default=100,
+        help="vectorised steps per chunk: a divisor of the 500-step episodes, so that every "
+        "5th chunk logs finished episodes",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=50,
+        help="chunks between checkpoints (each holds the replay buffers: GBs)",
+    )
     p.add_argument("--out", default="runs/reproduce")
     p.add_argument(
         "--results", default=None, help="Markdown table to write (default OUT/RESULTS.md)"
@@ -52,6 +64,7 @@ def main(argv=None) -> int:
     extra = [x for x in extra if x != "--"]  # the rest goes to experiments.<env> as it is
 
     check = a.check_physics or REFERENCE_PHYSICS.get(a.env, "none")
+    preset = a.preset or ("fast" if a.env == "switches" else "gpu")
     os.makedirs(a.out, exist_ok=True)
     share = f"{0.9 / len(a.agents):.2f}"
     env = {**os.environ, "XLA_PYTHON_CLIENT_MEM_FRACTION": share}
@@ -60,7 +73,8 @@ def main(argv=None) -> int:
         cmd = [sys.executable, "-m", f"experiments.{a.env}", "--agent", agent]
         cmd += ["--seeds", str(a.seeds), "--num-envs", str(a.num_envs)]
         cmd += ["--total-steps", str(a.total_steps), "--time-limit", str(a.time_limit)]
-        cmd += ["--preset", a.preset, "--out", a.out, *extra]
+        cmd += ["--preset", preset, "--out", a.out, "--chunk-steps", str(a.chunk_steps)]
+        cmd += ["--checkpoint-every", str(a.checkpoint_every), *extra]
         if check != "none":
             cmd += ["--check-physics", check]
         log = open(os.path.join(a.out, f"{a.env}__{agent}.log"), "w")
@@ -69,8 +83,9 @@ def main(argv=None) -> int:
     failed = [agent for agent, proc in procs if proc.wait() != 0]
     if failed:
         print(f"error: the runs of {failed} failed; see their logs in {a.out}")
-    runs = sorted(glob.glob(os.path.join(a.out, f"{a.env}__*__*")))
-    runs = [r for r in runs if os.path.isdir(r) and os.path.exists(os.path.join(r, "eval.json"))]
+    # This invocation's run folders (each child prints its own), never older ones in --out.
+    runs = [_run_folder(os.path.join(a.out, f"{a.env}__{agent}.log")) for agent in a.agents]
+    runs = [r for r in runs if r and os.path.exists(os.path.join(r, "eval.json"))]
     if not runs:
         return 1
     from experiments import plot, report
@@ -78,6 +93,15 @@ def main(argv=None) -> int:
     plot.main([*runs, "--out", os.path.join(a.out, "figures")])
     report.main([*runs, "--out", a.results or os.path.join(a.out, "RESULTS.md")])
     return 1 if failed else 0
+
+
+def _run_folder(log: str) -> str | None:
+    """The run folder a child's log names ("run folder: DIR"), or None."""
+    with open(log) as f:
+        for line in f:
+            if line.startswith("run folder: "):
+                return line[len("run folder: ") :].strip()
+    return None
 
 
 if __name__ == "__main__":

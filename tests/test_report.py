@@ -100,3 +100,36 @@ def test_physics_check_compares_the_evaluations_under_both_configs():
     text = report.markdown(table, report.claims(table), ["a"], [chain, sac_check])
     assert "| bring_ball | options-chain | fast | fidelity | 115.0 | 108.0 | holds |" in text
     assert "| bring_ball | sac | fast | fidelity | 120.0 | 60.0 | does not hold |" in text
+
+
+def test_final_values_are_the_last_chunks_with_finished_episodes():
+    """With 100-step chunks of 500-step episodes only every 5th chunk has a value: the final
+    figure averages the last `last` of those, not the last `last` chunks (mostly NaN)."""
+    nan = np.nan
+    vals = np.array([[nan, 10.0, nan, nan, 30.0, nan], [nan, nan, nan, nan, nan, nan]])
+    np.testing.assert_array_equal(report.last_finite_mean(vals, 1), [30.0, nan])
+    np.testing.assert_array_equal(report.last_finite_mean(vals, 2), [20.0, nan])
+    pot = np.array([[nan], [50.0], [nan], [nan], [nan], [nan]])  # one seed, a value at chunk 2
+    runs = [_run("door", a, pot, pot, 0.5) for a in ("options-chain", "option-critic", "sac")]
+    runs[2]["eval_summary"]["eval/partition_score"] = None  # SAC: no partition
+    table = report.summarize(runs, last=5)["door"]
+    assert table["options-chain"]["final"] == 50.0 and table["sac"]["partition"] is None
+
+
+def test_runs_without_a_logged_chunk_are_skipped(tmp_path, capsys):
+    import json
+
+    from experiments.plot import load_runs
+
+    config = {"AgentConfig": {"execution": "sac"}, "Run": {"env": "door", "physics": "fast"}}
+    for name, rows in (("started", []), ("logged", [{"env_steps": 10}])):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.json").write_text(json.dumps(config))
+        (tmp_path / name / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    runs = load_runs([str(tmp_path / "started"), str(tmp_path / "logged")])
+    assert [r["dir"] for r in runs] == [str(tmp_path / "logged")]
+    assert "no logged chunk yet" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="none of the runs has logged a chunk"):
+        load_runs([str(tmp_path / "started")])
+    with pytest.raises(SystemExit, match="not run folders"):
+        load_runs([str(tmp_path)])
