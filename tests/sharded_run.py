@@ -26,7 +26,9 @@ TINY = AgentConfig(
     learning_starts=4,
 )
 
-learner = Learner(Switches(), TINY, TrainConfig(num_envs=8, chunk_steps=8), num_shards=4)
+# Episodes of 10 steps: the 24 steps below cross two auto-resets on every shard.
+env = Switches(episode_length=10)
+learner = Learner(env, TINY, TrainConfig(num_envs=8, chunk_steps=8), num_shards=4)
 ts = distributed.init(learner, jax.random.split(jax.random.PRNGKey(0), 1))
 reference = distributed.chunk_fn(learner, None)
 sharded = distributed.chunk_fn(learner, distributed.make_mesh(4))
@@ -55,6 +57,7 @@ print(
             ),
             "updates": float(np.asarray(mb["train/updates"])[0, 0]),
             "episodes_equal": bool(np.array_equal(ma["train/episodes"], mb["train/episodes"])),
+            "episodes": float(np.asarray(mb["train/episodes"]).sum()),
             "env_obs_diff": float(
                 np.abs(np.asarray(a.env_state.obs) - np.asarray(b.env_state.obs)).max()
             ),

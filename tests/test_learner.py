@@ -205,8 +205,12 @@ def test_transitions_land_in_their_options_buffer_only():
 
 
 def test_update_of_one_option_leaves_the_others_untouched(learner, env):
+    """Only option 2 (move to switch 2: it has an actor) holds enough transitions: its actor,
+    critics, target critics, termination and optimiser states move, the other four's do not."""
     ts = learner.init(jax.random.PRNGKey(0))
-    # Fill only option 3's buffer.
+    ts = ts.replace(  # targets apart from the critics, so that a Polyak step shows
+        target_critic=jax.tree.map(lambda x: x + 0.1, ts.target_critic)
+    )
     n = 16
     obs = jax.random.normal(jax.random.PRNGKey(1), (n, env.observation_size))
     trans = {
@@ -218,15 +222,19 @@ def test_update_of_one_option_leaves_the_others_untouched(learner, env):
         "next_stage_values": jnp.ones((n, 5)),
         "done": jnp.zeros(n),
     }
-    ts = ts.replace(replay=replay.insert(ts.replay, jnp.full(n, 3), trans))
+    ts = ts.replace(replay=replay.insert(ts.replay, jnp.full(n, 2), trans))
     new, aux = jax.jit(learner.update)(ts, jax.random.PRNGKey(2))
-    np.testing.assert_array_equal(aux["updated"], [0, 0, 0, 1, 0])
-    for role in ("critic", "termination"):
-        for a, b in zip(
-            jax.tree.leaves(ts.params[role]), jax.tree.leaves(new.params[role]), strict=True
-        ):
+    np.testing.assert_array_equal(aux["updated"], [0, 0, 1, 0, 0])
+    trees = {f"params/{r}": (ts.params[r], new.params[r]) for r in ("actor", "critic")}
+    trees["params/termination"] = (ts.params["termination"], new.params["termination"])
+    trees["target_critic"] = (ts.target_critic, new.target_critic)
+    trees["opt_state"] = (ts.opt_state, new.opt_state)
+    for name, (before, after) in trees.items():
+        leaves = list(zip(jax.tree.leaves(before), jax.tree.leaves(after), strict=True))
+        assert leaves, name
+        for a, b in leaves:
             changed = np.any(np.asarray(a != b).reshape(5, -1), axis=1)
-            np.testing.assert_array_equal(changed, [False, False, False, True, False])
+            assert changed.tolist() == [False, False, True, False, False], name
 
 
 # --- one program ---------------------------------------------------------------------------
