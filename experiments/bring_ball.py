@@ -3,7 +3,7 @@
     python -m experiments.bring_ball --num-envs 256            # small default, runs on a CPU
     python -m experiments.bring_ball --num-envs 4096 --total-steps 20_000_000 --seeds 3  # GPU
 
-`--agent options-chain|option-critic|sac`, `--preset thesis|fast`, `--physics fast|fidelity`;
+`--agent options-chain|option-critic|sac`, `--preset thesis|fast|gpu`, `--physics fast|fidelity`;
 `--help` lists every flag.
 """
 

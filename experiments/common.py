@@ -58,8 +58,9 @@ class Args:
     checkpoint_every: int = 10
     """chunks between checkpoints"""
     time_limit: float | None = None
-    """stop training after this many seconds of training time (compile excluded, resumed runs
-    included), checkpoint and evaluate; `--resume` continues it to --total-steps"""
+    """stop training after this many seconds of training time (compile excluded, the time
+    before a resume included), checkpoint and evaluate; to go on, `--resume` with a larger
+    limit or none (the same limit trains one more chunk)"""
     eval_episodes: int = 8
     check_physics: str | None = None
     """also evaluate the final networks under this physics config (e.g. bring_ball's fidelity,

@@ -3,7 +3,7 @@
     python -m experiments.door                                   # small default, runs on a CPU
     python -m experiments.door --num-envs 8192 --total-steps 20_000_000 --seeds 3   # GPU
 
-`--agent options-chain|option-critic|sac`, `--preset thesis|fast`,
+`--agent options-chain|option-critic|sac`, `--preset thesis|fast|gpu`,
 `--physics fast|thesis|robosuite`;
 `--help` lists every flag.
 """

@@ -387,7 +387,7 @@ def test_scripted_controller_solves_the_task(rollout):
 def test_fast_mjx_matches_cpu_mujoco_on_the_same_model(fast, roll_start, rollout):
     """The random envs of the rollout, replayed by mj_step on the `fast` MjModel, 50 steps.
 
-    Only a prefix: with `fast`'s 10 solver iterations the solve is not converged at some finger
+    Only a prefix: with `fast`'s few solver iterations the solve is not converged at some finger
     contacts, and float32 MJX and float64 MuJoCo then settle differently (in this rollout env 1
     jumps at step 59 to 5e-3 rad in the arm, 4e-2 in a fingertip). `fidelity` (converged) is
     checked over the full 100 steps below.
