@@ -280,13 +280,14 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     )
 
     key = jax.random.PRNGKey(cfg.seed + 1)
-    summary, traj = evaluate_run(learner, ts, cfg.eval_episodes, key)
+    summary, traj = evaluate_run(learner, ts.params, ts.target_critic, cfg.eval_episodes, key)
     save_evaluation(run_dir, summary, traj, learner.spec.names)
     print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
     if args.check_physics is not None and args.check_physics != args.physics:
         other_env = envs.make_simulated(env_name, args.check_physics, args.models)
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
-        summary, traj = evaluate_run(other, ts, cfg.eval_episodes, key)  # the same networks
+        # The same networks in the other physics' env.
+        summary, traj = evaluate_run(other, ts.params, ts.target_critic, cfg.eval_episodes, key)
         summary["eval/physics"] = args.check_physics
         save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
         brief = {k: v for k, v in summary.items() if "per_seed" not in k}
@@ -328,15 +329,15 @@ def save_evaluation(
     )
 
 
-def evaluate_run(learner: Learner, ts, num_episodes: int, key) -> tuple[dict, dict]:
-    """Deterministic evaluation of every seed: max potential, return, option use.
-
-    `ts` is a run state [devices, seeds, ...]; the parameters are the same on every device."""
-    ts = jax.tree.map(lambda x: x[0], ts)
+def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key):
+    """(summary, trajectories) of a deterministic evaluation of every seed: max potential,
+    return, option use. The networks are a run's [devices, seeds, ...] (the same on every
+    device)."""
+    params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
     ev = jax.jit(
         jax.vmap(lambda p, t, k: learner.evaluate(p, t, k, num_episodes), in_axes=(0, 0, None))
     )
-    traj = jax.device_get(ev(ts.params, ts.target_critic, key))
+    traj = jax.device_get(ev(params, target_critic, key))
     per_seed_use = [
         option_use(learner.env.task, traj["option"][i], traj["stage_values"][i])
         for i in range(traj["option"].shape[0])

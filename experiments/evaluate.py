@@ -82,16 +82,17 @@ def main(argv=None):
     suffix = "" if physics == run["physics"] else f"_{physics}"
     learner = Learner(env, agent, train, num_shards=run.get("devices", 1))
     # The checkpoint holds the env states of the run's own physics (their contact arrays differ
-    # between configs): restore into that structure, then evaluate only the networks.
+    # between configs): its structure locates the networks, the only leaves read.
     trained = learner
     if suffix:
         trained_env = envs.make_simulated(run["env"], run["physics"], a.models)
         trained = Learner(trained_env, agent, train, num_shards=learner.num_shards)
     keys = jax.random.split(jax.random.PRNGKey(0), train.num_seeds)
     like = jax.eval_shape(lambda k: distributed.init(trained, k), keys)
-    ts, chunk = checkpoint.load(ckpt, like, config_json)
+    params, target_critic, chunk = checkpoint.load_networks(ckpt, like, config_json)
     episodes = a.episodes or train.eval_episodes
-    summary, traj = evaluate_run(learner, ts, episodes, jax.random.PRNGKey(a.seed))
+    key = jax.random.PRNGKey(a.seed)
+    summary, traj = evaluate_run(learner, params, target_critic, episodes, key)
     summary["checkpoint_chunk"] = chunk
     summary["eval/physics"] = physics
     save_evaluation(a.run, summary, traj, learner.spec.names, suffix)
@@ -100,8 +101,8 @@ def main(argv=None):
     if a.video:
         from experiments import video
 
-        params = jax.tree.map(lambda x: x[0, 0], ts.params)  # device 0, seed 0
-        target = jax.tree.map(lambda x: x[0, 0], ts.target_critic)
+        params = jax.tree.map(lambda x: x[0, 0], params)  # device 0, seed 0
+        target = jax.tree.map(lambda x: x[0, 0], target_critic)
         one = jax.jit(lambda k: learner.evaluate(params, target, k, 1, record=True))(
             jax.random.PRNGKey(a.seed)
         )

@@ -4,7 +4,7 @@ The whole `TrainState` pytree, leaf by leaf (parameters, optimiser states, targe
 per-option replay, count table, env states, current options, RNG, counters, running episode
 statistics) is saved with orbax, beside a JSON record of the config and the chunk index.
 Restoring a checkpoint and going on gives the same result as a run that was never stopped
-(tested on the toy task).
+(tested on the toy task). Evaluation reads the networks alone (`load_networks`).
 """
 
 from __future__ import annotations
@@ -74,9 +74,7 @@ def config_differences(saved: dict, now: dict) -> list[str]:
     )
 
 
-def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
-    """Restore a checkpoint into the structure of `like` (arrays, or `jax.eval_shape` structs);
-    refuse one of another config."""
+def _meta(path: str, config_json: str) -> dict:
     with open(os.path.join(path, META)) as f:
         meta = json.load(f)
     diff = config_differences(meta["config"], json.loads(config_json))
@@ -84,6 +82,44 @@ def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
         raise ValueError(
             f"checkpoint {path} was written by another config (differs in: {', '.join(diff)})"
         )
+    return meta
+
+
+def load_networks(path: str, like: Any, config_json: str) -> tuple[dict, Any, int]:
+    """(params, target_critic, chunk) of a checkpoint, read alone: the replay buffers (GBs on a
+    GPU run) stay on disk. `like` is the run's TrainState structure (`jax.eval_shape` will do)."""
+    meta = _meta(path, config_json)
+    leaves, _ = jax.tree_util.tree_flatten_with_path(like)
+    wanted = {"params", "target_critic"}
+    target = {
+        _key(i): np.zeros(x.shape, x.dtype)
+        for i, (kp, x) in enumerate(leaves)
+        if getattr(kp[0], "name", None) in wanted and np.prod(x.shape) > 0
+    }
+    ckptr = ocp.Checkpointer(ocp.PyTreeCheckpointHandler())
+    saved = ckptr.restore(
+        os.path.abspath(os.path.join(path, "state")),
+        args=ocp.args.PyTreeRestore(
+            item=target,
+            restore_args={k: ocp.RestoreArgs(restore_type=np.ndarray) for k in target},
+            partial_restore=True,
+        ),
+    )
+    _, treedef = jax.tree.flatten(like)
+    full = [
+        jax.numpy.asarray(saved[_key(i)])
+        if _key(i) in saved
+        else (np.zeros(x.shape, x.dtype) if getattr(kp[0], "name", None) in wanted else None)
+        for i, (kp, x) in enumerate(leaves)
+    ]  # the rest of the state is never read: None
+    ts = jax.tree.unflatten(treedef, full)
+    return ts.params, ts.target_critic, int(meta["chunk"])
+
+
+def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
+    """Restore a checkpoint into the structure of `like` (arrays, or `jax.eval_shape` structs);
+    refuse one of another config."""
+    meta = _meta(path, config_json)
     target = {
         _key(i): np.zeros(x.shape, x.dtype)
         for i, x in enumerate(jax.tree.leaves(like))

@@ -71,6 +71,16 @@ def test_resume_gives_the_same_run(tmp_path):
     del stopped
     resumed, at = checkpoint.load(checkpoint.latest(str(tmp_path)), init(keys), cfg)
     assert at == 2 and path.endswith("ckpt_00000002")
+    # The networks alone (what evaluation reads), from the structure of the state only.
+    like = jax.eval_shape(init, keys)
+    params, target, at = checkpoint.load_networks(path, like, cfg)
+    assert at == 2
+    for a, b in zip(
+        jax.tree.leaves((params, target)),
+        jax.tree.leaves((resumed.params, resumed.target_critic)),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     for c in range(2, 4):
         resumed, m_resumed = chunk(resumed, t0(c))
 
