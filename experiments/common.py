@@ -270,7 +270,11 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         sys.exit(130)
     except FloatingPointError as e:
         logger.close()
-        msg = f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints"
+        msg = (
+            f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints: --resume it "
+            "with smaller learning rates or --override max_grad_norm=... (the same config "
+            "replays the same NaN)"
+        )
         raise SystemExit(msg) from None
     bar.close()
     logger.close()

@@ -59,18 +59,29 @@ def save(run_dir: str, chunk: int, state: Any, config_json: str, keep: int = KEE
     return path
 
 
-# A resumed run may go on for longer than it was first asked to: the horizon does not change what
-# the state means.
-EXTENDABLE = ("TrainConfig.total_steps",)
+# What a resume may change: the horizon (a run may go on for longer than first asked), and the
+# step sizes and entropy weights (a run stopped by a NaN goes on from its last good checkpoint
+# with, e.g., smaller learning rates or gradient clipping). None of them changes the state's
+# structure: the rates are constants of the update, and the clipping adds an empty state.
+MAY_CHANGE_ON_RESUME = (
+    "TrainConfig.total_steps",
+    "AgentConfig.actor_lr",
+    "AgentConfig.critic_lr",
+    "AgentConfig.termination_lr",
+    "AgentConfig.alpha",
+    "AgentConfig.kappa",
+    "AgentConfig.max_grad_norm",
+)
 
 
 def config_differences(saved: dict, now: dict) -> list[str]:
-    """`section.field` names whose values differ, apart from the EXTENDABLE ones."""
+    """`section.field` names whose values differ, apart from the MAY_CHANGE_ON_RESUME ones."""
     return sorted(
         f"{sec}.{k}"
         for sec in set(saved) | set(now)
         for k in set(saved.get(sec, {})) | set(now.get(sec, {}))
-        if saved.get(sec, {}).get(k) != now.get(sec, {}).get(k) and f"{sec}.{k}" not in EXTENDABLE
+        if saved.get(sec, {}).get(k) != now.get(sec, {}).get(k)
+        and f"{sec}.{k}" not in MAY_CHANGE_ON_RESUME
     )
 
 
