@@ -183,7 +183,11 @@ def main(env_name: str, defaults: Args | None = None) -> str:
 
     args = tyro.cli(Args, default=defaults or Args())
     if args.coordinator:  # before anything touches a device
+        # CPU processes talk through gloo (GPUs through NCCL): multi-process runs on a CPU
+        # machine too, which is how the tests check this path.
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    primary = jax.process_index() == 0  # writes the run folder's files; every process trains
     _, learner, config_json = build(env_name, args)
     cfg = learner.train_cfg
 
@@ -200,12 +204,13 @@ def main(env_name: str, defaults: Args | None = None) -> str:
                 f"error: {run_dir!r} was written by another config (differs in: {', '.join(diff)})"
             )
     else:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(_agreed(int(time.time()))))
         run_dir = os.path.join(args.out, f"{env_name}__{args.agent}__{args.seed}__{stamp}")
         os.makedirs(run_dir, exist_ok=True)
-    with open(os.path.join(run_dir, "config.json"), "w") as f:
-        f.write(config_json)
-    print(f"run folder: {run_dir}")
+    if primary:
+        with open(os.path.join(run_dir, "config.json"), "w") as f:
+            f.write(config_json)
+        print(f"run folder: {run_dir}")
 
     mesh = distributed.make_mesh(learner.num_shards) if learner.num_shards > 1 else None
     init = distributed.init_fn(learner, mesh)
@@ -222,13 +227,20 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     compile_s = time.time() - t0
     print(f"compiled in {compile_s:.1f} s")
 
-    logger = Logger(run_dir, args.tensorboard)
+    logger = Logger(run_dir, args.tensorboard) if primary else None
     steps_per_chunk = cfg.num_envs * cfg.chunk_steps
     bar = tqdm(
-        total=cfg.num_chunks, initial=start, unit="chunk", dynamic_ncols=True, mininterval=2.0
+        total=cfg.num_chunks,
+        initial=start,
+        unit="chunk",
+        dynamic_ncols=True,
+        mininterval=2.0,
+        disable=not primary,
     )
     done_chunk = start
-    train_s = _truncate_log(run_dir, start * steps_per_chunk) if args.resume else 0.0
+    train_s = 0.0
+    if args.resume:
+        train_s = _agreed(_truncate_log(run_dir, start * steps_per_chunk) if primary else 0.0)
     try:
         for c in range(start, cfg.num_chunks):
             t = time.time()
@@ -249,14 +261,16 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
             m["perf/compile_s"] = compile_s
             m["perf/train_s"] = train_s  # training wall-clock so far, resumed runs included
-            logger.log(done_chunk * steps_per_chunk, m)
+            if logger is not None:
+                logger.log(done_chunk * steps_per_chunk, m)
             bar.set_postfix(  # "-": no episode has ended in this chunk (500 steps each)
                 max_pot=_finite(m["train/max_task_potential"], ".1f"),
                 ret=_finite(m["train/episode_return"], ".1f"),
                 sps=f"{m['perf/env_steps_per_s']:.0f}",
             )
             bar.update(1)
-            out_of_time = args.time_limit is not None and train_s >= args.time_limit
+            # Every process stops at the same chunk: process 0's clock decides.
+            out_of_time = bool(_agreed(args.time_limit is not None and train_s >= args.time_limit))
             last = done_chunk == cfg.num_chunks or out_of_time
             if done_chunk % args.checkpoint_every == 0 or last:
                 checkpoint.save(run_dir, done_chunk, ts, config_json)
@@ -266,10 +280,12 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     except KeyboardInterrupt:
         print(f"\ninterrupted: checkpointing chunk {done_chunk}")
         checkpoint.save(run_dir, done_chunk, ts, config_json)
-        logger.close()
+        if logger is not None:
+            logger.close()
         sys.exit(130)
     except FloatingPointError as e:
-        logger.close()
+        if logger is not None:
+            logger.close()
         msg = (
             f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints: --resume it "
             "with smaller learning rates or --override max_grad_norm=... (the same config "
@@ -277,26 +293,52 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         )
         raise SystemExit(msg) from None
     bar.close()
-    logger.close()
+    if logger is not None:
+        logger.close()
     print(
         f"trained {done_chunk * steps_per_chunk:,} env steps per seed in {train_s:.1f} s "
         f"(+ {compile_s:.1f} s compile)"
     )
 
+    params, target_critic = _host_networks(ts)  # a collective: every process takes part
+    if not primary:
+        return run_dir  # the evaluation runs on process 0's devices alone
     key = jax.random.PRNGKey(cfg.seed + 1)
-    summary, traj = evaluate_run(learner, ts.params, ts.target_critic, cfg.eval_episodes, key)
+    summary, traj = evaluate_run(learner, params, target_critic, cfg.eval_episodes, key)
     save_evaluation(run_dir, summary, traj, learner.spec.names)
     print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
     if args.check_physics is not None and args.check_physics != args.physics:
         other_env = envs.make_simulated(env_name, args.check_physics, args.models)
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
         # The same networks in the other physics' env.
-        summary, traj = evaluate_run(other, ts.params, ts.target_critic, cfg.eval_episodes, key)
+        summary, traj = evaluate_run(other, params, target_critic, cfg.eval_episodes, key)
         summary["eval/physics"] = args.check_physics
         save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
         brief = {k: v for k, v in summary.items() if "per_seed" not in k}
         print(f"evaluation under {args.check_physics!r} physics:", json.dumps(brief))
     return run_dir
+
+
+def _agreed(value):
+    """Process 0's `value` on every process (the run folder's time stamp, the time-limit
+    decision, the logged training time); the value itself on one process."""
+    if jax.process_count() == 1:
+        return value
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.broadcast_one_to_all(np.asarray(value)).item()
+
+
+def _host_networks(ts):
+    """The run's networks [devices, seeds, ...] as arrays this process holds: on several
+    processes they span non-local devices, so they are gathered (they are the same on every
+    device, and small)."""
+    nets = (ts.params, ts.target_critic)
+    if jax.process_count() == 1:
+        return nets
+    from jax.experimental import multihost_utils
+
+    return jax.tree.map(np.asarray, multihost_utils.process_allgather(nets, tiled=True))
 
 
 def _truncate_log(run_dir: str, env_steps: int) -> float:

@@ -43,20 +43,34 @@ def save(run_dir: str, chunk: int, state: Any, config_json: str, keep: int = KEE
     """Write `state` after `chunk` chunks, then drop all but the newest `keep` checkpoints.
 
     The meta file is written last and marks a checkpoint complete; one being overwritten (the
-    same chunk saved again) loses its meta file first, so a save cut short is never loaded."""
+    same chunk saved again) loses its meta file first, so a save cut short is never loaded.
+    The arrays are saved as they are laid out: on several processes (multi-host) every process
+    calls this, writes its own shards (orbax), and process 0 alone writes the meta file and
+    prunes (the run folder must be on a filesystem every host sees)."""
+    primary = jax.process_index() == 0
     path = os.path.abspath(os.path.join(run_dir, "checkpoints", f"ckpt_{chunk:08d}"))
-    if os.path.exists(os.path.join(path, META)):
+    if primary and os.path.exists(os.path.join(path, META)):
         os.remove(os.path.join(path, META))
+    _sync("before checkpoint")
     with ocp.StandardCheckpointer() as ckptr:
         ckptr.save(os.path.join(path, "state"), _payload(state), force=True)
         ckptr.wait_until_finished()
-    with open(os.path.join(path, META), "w") as f:
-        json.dump({"chunk": chunk, "config": json.loads(config_json)}, f, indent=2)
-    root = os.path.dirname(path)
-    done = sorted(d for d in os.listdir(root) if os.path.exists(os.path.join(root, d, META)))
-    for old in done[: max(0, len(done) - keep)]:
-        shutil.rmtree(os.path.join(root, old))
+    if primary:
+        with open(os.path.join(path, META), "w") as f:
+            json.dump({"chunk": chunk, "config": json.loads(config_json)}, f, indent=2)
+        root = os.path.dirname(path)
+        done = sorted(d for d in os.listdir(root) if os.path.exists(os.path.join(root, d, META)))
+        for old in done[: max(0, len(done) - keep)]:
+            shutil.rmtree(os.path.join(root, old))
+    _sync("after checkpoint")
     return path
+
+
+def _sync(name: str) -> None:
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
 
 
 # What a resume may change: the horizon (a run may go on for longer than first asked), and the
@@ -132,15 +146,27 @@ def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
     refuse one of another config."""
     meta = _meta(path, config_json)
     target = {
-        _key(i): np.zeros(x.shape, x.dtype)
-        for i, x in enumerate(jax.tree.leaves(like))
-        if np.prod(x.shape) > 0
+        _key(i): _abstract(x) for i, x in enumerate(jax.tree.leaves(like)) if np.prod(x.shape) > 0
     }
     with ocp.StandardCheckpointer() as ckptr:
         saved = ckptr.restore(os.path.abspath(os.path.join(path, "state")), target)
     leaves, treedef = jax.tree.flatten(like)
-    restored = [saved.get(_key(i), np.zeros(x.shape, x.dtype)) for i, x in enumerate(leaves)]
-    return jax.tree.unflatten(treedef, [jax.numpy.asarray(x) for x in restored]), int(meta["chunk"])
+    restored = [
+        saved[_key(i)]
+        if _key(i) in saved
+        else (x if isinstance(x, jax.Array) else np.zeros(x.shape, x.dtype))  # zero-size leaves
+        for i, x in enumerate(leaves)
+    ]
+    restored = [x if isinstance(x, jax.Array) else jax.numpy.asarray(x) for x in restored]
+    return jax.tree.unflatten(treedef, restored), int(meta["chunk"])
+
+
+def _abstract(x):
+    """The restore target of one leaf: laid out as `like`'s array is (sharded over the mesh, on
+    several processes too), or a host array where `like` only gives a shape."""
+    if isinstance(x, jax.Array):
+        return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding)
+    return np.zeros(x.shape, x.dtype)
 
 
 def _key(i: int) -> str:
@@ -151,4 +177,4 @@ def _payload(state: Any) -> dict[str, np.ndarray]:
     """The state's leaves by position, without the empty ones (orbax refuses zero-size arrays;
     MJX data has some, e.g. `act` of a model without actuator dynamics)."""
     leaves = jax.tree.leaves(state)
-    return {_key(i): np.asarray(x) for i, x in enumerate(leaves) if np.size(x) > 0}
+    return {_key(i): x for i, x in enumerate(leaves) if np.prod(np.shape(x)) > 0}
