@@ -4,6 +4,7 @@
 #   bash benchmarks/gpu_suite.sh goals  LOGDIR   # the issues' throughput goals
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
+#   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
 # Needs the exported models in exported_models/ (python -m envs.bring_ball.model --export
 # exported_models/bring_ball; the same for envs.door.model). Each command has its own time
@@ -17,9 +18,10 @@ mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
 M=$SEQSOAC_MODELS
 
-run() {  # run NAME SECONDS COMMAND...
+run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not name it)
   local name=$1 limit=$2
   shift 2
+  if [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $name "* ]]; then return; fi
   echo "== $name: $*"
   timeout "$limit" "$@" 2>&1 | grep -v "import warp\|import mujoco_warp" | tee "$logs/$name.log"
 }
