@@ -15,7 +15,7 @@ import dataclasses
 import json
 import math
 import os
-import sys
+import signal
 import time
 
 import jax
@@ -227,8 +227,11 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     compile_s = time.time() - t0
     print(f"compiled in {compile_s:.1f} s")
 
-    logger = Logger(run_dir, args.tensorboard) if primary else None
     steps_per_chunk = cfg.num_envs * cfg.chunk_steps
+    train_s = 0.0
+    if args.resume:  # before the logger appends: rows past the checkpoint are trained again
+        train_s = _agreed(_truncate_log(run_dir, start * steps_per_chunk) if primary else 0.0)
+    logger = Logger(run_dir, args.tensorboard) if primary else None
     bar = tqdm(
         total=cfg.num_chunks,
         initial=start,
@@ -238,85 +241,131 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         disable=not primary,
     )
     done_chunk = start
-    train_s = 0.0
-    if args.resume:
-        train_s = _agreed(_truncate_log(run_dir, start * steps_per_chunk) if primary else 0.0)
+    saved_chunk = start if args.resume else None  # the newest complete checkpoint
+    saving = False
+    stop = StopRequest()
     try:
-        for c in range(start, cfg.num_chunks):
-            t = time.time()
-            # `ts` and `done_chunk` change together, after the chunk has run: a Ctrl-C while it
-            # runs checkpoints the state before it, under its own chunk number.
-            new_ts, metrics = compiled(ts, jnp.int32(c * cfg.chunk_steps))
-            metrics = jax.device_get(jax.tree.map(lambda x: x[0], metrics))  # same on every shard
-            if not np.all(metrics["health/finite"]):
-                bad = np.flatnonzero(~np.asarray(metrics["health/finite"]).reshape(-1)).tolist()
-                raise FloatingPointError(
-                    f"NaN/inf in parameters or observations in chunk {c + 1} (seeds {bad})"
+        with stop:
+            for c in range(start, cfg.num_chunks):
+                t = time.time()
+                new_ts, metrics = compiled(ts, jnp.int32(c * cfg.chunk_steps))
+                metrics = jax.device_get(jax.tree.map(lambda x: x[0], metrics))  # every shard's
+                if not np.all(metrics["health/finite"]):
+                    bad = np.flatnonzero(~np.asarray(metrics["health/finite"]).reshape(-1))
+                    raise FloatingPointError(
+                        f"NaN/inf in parameters or observations in chunk {c + 1} "
+                        f"(seeds {bad.tolist()})"
+                    )
+                dt = time.time() - t
+                train_s += dt
+                m = seed_means(metrics)
+                m["perf/env_steps_per_s"] = steps_per_chunk * cfg.num_seeds / dt
+                m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
+                m["perf/compile_s"] = compile_s
+                m["perf/train_s"] = train_s  # training wall-clock so far, resumed runs included
+                if logger is not None:
+                    logger.log((c + 1) * steps_per_chunk, m)
+                # The state and its chunk number change together, after the row is logged: an
+                # interrupt before this line checkpoints the chunk before (its row, if logged, is
+                # dropped on resume).
+                ts, done_chunk = new_ts, c + 1
+                bar.set_postfix(  # "-": no episode has ended in this chunk (500 steps each)
+                    max_pot=_finite(m["train/max_task_potential"], ".1f"),
+                    ret=_finite(m["train/episode_return"], ".1f"),
+                    sps=f"{m['perf/env_steps_per_s']:.0f}",
                 )
-            ts, done_chunk = new_ts, c + 1
-            dt = time.time() - t
-            train_s += dt
-            m = seed_means(metrics)
-            m["perf/env_steps_per_s"] = steps_per_chunk * cfg.num_seeds / dt
-            m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
-            m["perf/compile_s"] = compile_s
-            m["perf/train_s"] = train_s  # training wall-clock so far, resumed runs included
-            if logger is not None:
-                logger.log(done_chunk * steps_per_chunk, m)
-            bar.set_postfix(  # "-": no episode has ended in this chunk (500 steps each)
-                max_pot=_finite(m["train/max_task_potential"], ".1f"),
-                ret=_finite(m["train/episode_return"], ".1f"),
-                sps=f"{m['perf/env_steps_per_s']:.0f}",
-            )
-            bar.update(1)
-            # Every process stops at the same chunk: process 0's clock decides.
-            out_of_time = bool(_agreed(args.time_limit is not None and train_s >= args.time_limit))
-            last = done_chunk == cfg.num_chunks or out_of_time
-            if done_chunk % args.checkpoint_every == 0 or last:
-                checkpoint.save(run_dir, done_chunk, ts, config_json)
-            if out_of_time:
-                print(f"\ntime limit of {args.time_limit:.0f} s reached at chunk {done_chunk}")
-                break
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: checkpointing chunk {done_chunk}")
-        checkpoint.save(run_dir, done_chunk, ts, config_json)
-        if logger is not None:
-            logger.close()
-        sys.exit(130)
+                bar.update(1)
+                # Every process stops at the same chunk: process 0's clock, anyone's Ctrl-C.
+                out_of_time = bool(
+                    _agreed(args.time_limit is not None and train_s >= args.time_limit)
+                )
+                interrupted = _any(stop.requested)
+                last = done_chunk == cfg.num_chunks or out_of_time or interrupted
+                if (done_chunk % args.checkpoint_every == 0 or last) and done_chunk != saved_chunk:
+                    saving = True
+                    checkpoint.save(run_dir, done_chunk, ts, config_json)
+                    saving, saved_chunk = False, done_chunk
+                if interrupted:
+                    print(f"\ninterrupted: checkpointed chunk {done_chunk}")
+                    raise SystemExit(130)
+                if out_of_time:
+                    print(f"\ntime limit of {args.time_limit:.0f} s reached at chunk {done_chunk}")
+                    break
+    except KeyboardInterrupt:  # a second Ctrl-C: stop now, with the last finished chunk's state
+        if not saving and done_chunk != saved_chunk and jax.process_count() == 1:
+            print(f"\ninterrupted: checkpointing chunk {done_chunk}")
+            checkpoint.save(run_dir, done_chunk, ts, config_json)
+        raise SystemExit(130) from None
     except FloatingPointError as e:
-        if logger is not None:
-            logger.close()
         msg = (
             f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints: --resume it "
             "with smaller learning rates or --override max_grad_norm=... (the same config "
             "replays the same NaN)"
         )
         raise SystemExit(msg) from None
+    finally:
+        if logger is not None:
+            logger.close()
     bar.close()
-    if logger is not None:
-        logger.close()
     print(
         f"trained {done_chunk * steps_per_chunk:,} env steps per seed in {train_s:.1f} s "
         f"(+ {compile_s:.1f} s compile)"
     )
 
-    params, target_critic = _host_networks(ts)  # a collective: every process takes part
-    if not primary:
-        return run_dir  # the evaluation runs on process 0's devices alone
+    # Every process evaluates the same networks on its own first device (so that all finish
+    # together: JAX's shutdown waits for every process); process 0 writes the files.
+    params, target_critic = _host_networks(ts)
     key = jax.random.PRNGKey(cfg.seed + 1)
     summary, traj = evaluate_run(learner, params, target_critic, cfg.eval_episodes, key)
-    save_evaluation(run_dir, summary, traj, learner.spec.names)
-    print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
+    if primary:
+        save_evaluation(run_dir, summary, traj, learner.spec.names)
+        print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
     if args.check_physics is not None and args.check_physics != args.physics:
         other_env = envs.make_simulated(env_name, args.check_physics, args.models)
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
         # The same networks in the other physics' env.
         summary, traj = evaluate_run(other, params, target_critic, cfg.eval_episodes, key)
         summary["eval/physics"] = args.check_physics
-        save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
-        brief = {k: v for k, v in summary.items() if "per_seed" not in k}
-        print(f"evaluation under {args.check_physics!r} physics:", json.dumps(brief))
+        if primary:
+            save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
+            brief = {k: v for k, v in summary.items() if "per_seed" not in k}
+            print(f"evaluation under {args.check_physics!r} physics:", json.dumps(brief))
     return run_dir
+
+
+class StopRequest:
+    """Ctrl-C during training: the first asks the run to stop after the chunk in flight (with a
+    checkpoint; on several processes every one stops there); a second interrupts at once."""
+
+    def __init__(self):
+        self.requested = False
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nCtrl-C: stopping after this chunk (again to stop now)", flush=True)
+
+    def __enter__(self):
+        try:
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        except ValueError:  # not the main thread: Ctrl-C interrupts as usual
+            self._previous = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
+def _any(flag: bool) -> bool:
+    """Whether `flag` is set on any process."""
+    if jax.process_count() == 1:
+        return flag
+    from jax.experimental import multihost_utils
+
+    return bool(np.any(multihost_utils.process_allgather(np.asarray(flag))))
 
 
 def _agreed(value):
@@ -348,13 +397,19 @@ def _truncate_log(run_dir: str, env_steps: int) -> float:
     path = os.path.join(run_dir, "metrics.jsonl")
     if not os.path.exists(path):
         return 0.0
+    rows = []
     with open(path) as f:
-        rows = [json.loads(line) for line in f if line.strip()]
+        lines = f.read().splitlines()
+    for line in lines:
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:  # a row cut short by a crash
+            pass
     kept = [r for r in rows if r["env_steps"] <= env_steps]
-    if len(kept) < len(rows):
+    if len(kept) < len([x for x in lines if x.strip()]):
         with open(path, "w") as f:
             f.writelines(json.dumps(r) + "\n" for r in kept)
-        print(f"dropped {len(rows) - len(kept)} logged chunks past the checkpoint")
+        print(f"dropped {len(lines) - len(kept)} logged rows past the checkpoint (or cut short)")
     return float(kept[-1].get("perf/train_s", 0.0)) if kept else 0.0
 
 

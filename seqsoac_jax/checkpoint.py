@@ -58,12 +58,24 @@ def save(run_dir: str, chunk: int, state: Any, config_json: str, keep: int = KEE
     if primary:
         with open(os.path.join(path, META), "w") as f:
             json.dump({"chunk": chunk, "config": json.loads(config_json)}, f, indent=2)
-        root = os.path.dirname(path)
-        done = sorted(d for d in os.listdir(root) if os.path.exists(os.path.join(root, d, META)))
-        for old in done[: max(0, len(done) - keep)]:
-            shutil.rmtree(os.path.join(root, old))
+        _prune(os.path.dirname(path), keep)
     _sync("after checkpoint")
     return path
+
+
+def _prune(root: str, keep: int) -> None:
+    """Drop all but the newest `keep` complete checkpoints, and incomplete ones (a save cut
+    short) older than the newest complete one; a meta file goes first, so that a removal cut
+    short leaves no checkpoint that looks complete."""
+    names = sorted(d for d in os.listdir(root) if d.startswith("ckpt_"))
+    done = [d for d in names if os.path.exists(os.path.join(root, d, META))]
+    drop = set(done[: max(0, len(done) - keep)])
+    if done:
+        drop |= {d for d in names if d < done[-1] and d not in done}
+    for d in sorted(drop):
+        if os.path.exists(os.path.join(root, d, META)):
+            os.remove(os.path.join(root, d, META))
+        shutil.rmtree(os.path.join(root, d))
 
 
 def _sync(name: str) -> None:

@@ -29,22 +29,30 @@ def per_option(value: PerOption, num_options: int, name: str) -> tuple[float, ..
     return value
 
 
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_num(x) -> bool:
+    return _is_int(x) or isinstance(x, float)
+
+
 def _check_types(obj) -> None:
     """Integers where the field is an int, numbers where it is a float (an override such as
     `buffer_size=1e5` or `gamma='0.9'` fails here, by name, instead of deep inside jit)."""
     for f in dataclasses.fields(obj):
         v, name = getattr(obj, f.name), f"{type(obj).__name__}.{f.name}"
-        vals = v if isinstance(v, tuple) else (v,)
-        if f.type in ("int", "tuple[int, ...]"):
-            ok = all(isinstance(x, int) and not isinstance(x, bool) for x in vals)
-            kind = "an integer" if f.type == "int" else "a tuple of integers"
-        elif f.type in ("float", "PerOption", "float | None"):
-            ok = (v is None and "None" in f.type) or all(
-                isinstance(x, int | float) and not isinstance(x, bool) for x in vals
-            )
-            kind = "a number" + (
-                " or a tuple of numbers (one per option)" * (f.type == "PerOption")
-            )
+        if f.type == "int":
+            ok, kind = _is_int(v), "an integer"
+        elif f.type == "tuple[int, ...]":
+            ok, kind = isinstance(v, tuple) and all(map(_is_int, v)), "a tuple of integers"
+        elif f.type == "PerOption":
+            ok = _is_num(v) or (isinstance(v, tuple) and all(map(_is_num, v)))
+            kind = "a number or a tuple of numbers (one per option)"
+        elif f.type in ("float", "float | None"):
+            ok, kind = _is_num(v) or (v is None and f.type != "float"), "a number"
+        elif f.type == "str":
+            ok, kind = isinstance(v, str), "a string"
         else:
             continue
         if not ok:

@@ -155,6 +155,46 @@ def test_ctrl_c_and_a_crash_leave_a_run_that_resumes_cleanly(tmp_path, monkeypat
     assert rows[2]["perf/train_s"] < 1e5  # counted on from chunk 2's, not the dropped row's
 
 
+def test_first_ctrl_c_stops_after_the_chunk_in_flight_with_its_checkpoint(tmp_path, monkeypatch):
+    import glob
+    import signal
+
+    import jax
+
+    from seqsoac_jax import checkpoint
+
+    argv = [
+        "--num-envs",
+        "4",
+        "--chunk-steps",
+        "10",
+        "--total-steps",
+        "160",
+        "--out",
+        str(tmp_path),
+    ]
+    argv += ["--eval-episodes", "1", "--checkpoint-every", "10", "--no-tensorboard"]
+    argv += ["--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
+    real, calls = jax.device_get, []
+
+    def ctrl_c_in_chunk_3(x):
+        calls.append(1)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)  # the handler only asks to stop
+        return real(x)
+
+    monkeypatch.setattr(jax, "device_get", ctrl_c_in_chunk_3)
+    with pytest.raises(SystemExit) as stop:
+        run_main(argv, monkeypatch)
+    monkeypatch.setattr(jax, "device_get", real)
+    assert stop.value.code == 130
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    (run,) = glob.glob(str(tmp_path / "switches__*"))
+    assert checkpoint.latest(run).endswith("ckpt_00000003")  # chunk 3 finished and saved
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["env_steps"] for r in rows] == [40, 80, 120]
+
+
 def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
     """experiments.reproduce: one process per agent, then the figures and the results table."""
     from experiments import reproduce

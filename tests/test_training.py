@@ -118,3 +118,31 @@ def test_resume_gives_the_same_run(tmp_path):
 def test_bad_input_is_one_clear_error(args, message):
     with pytest.raises(SystemExit, match=message):
         build("switches", args)
+
+
+def test_checkpoints_cut_short_are_never_loaded_and_are_pruned(tmp_path, monkeypatch):
+    """A re-save of a chunk loses its meta file first (a save cut short is not loaded);
+    incomplete checkpoints older than the newest complete one are pruned, and KEEP are kept."""
+    import os
+
+    state = {"w": np.arange(4.0), "n": np.int32(3)}
+    run, cfg = str(tmp_path), '{"A": {}}'
+    checkpoint.save(run, 1, state, cfg)
+    checkpoint.save(run, 2, state, cfg)
+    os.makedirs(os.path.join(run, "checkpoints", "ckpt_00000003", "state"))  # cut short
+    assert checkpoint.latest(run).endswith("ckpt_00000002")
+
+    def crash(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(checkpoint.ocp.StandardCheckpointer, "save", crash)
+    with pytest.raises(OSError):
+        checkpoint.save(run, 2, state, cfg)  # the same chunk again, cut short
+    monkeypatch.undo()
+    assert checkpoint.latest(run).endswith("ckpt_00000001")  # not the half-rewritten chunk 2
+
+    checkpoint.save(run, 4, state, cfg)
+    kept = sorted(os.listdir(os.path.join(run, "checkpoints")))
+    assert kept == ["ckpt_00000001", "ckpt_00000004"]  # KEEP = 2 complete; 2 and 3 were cut short
+    restored, chunk = checkpoint.load(checkpoint.latest(run), state, cfg)
+    assert chunk == 4 and np.array_equal(np.asarray(restored["w"]), state["w"])
