@@ -80,3 +80,41 @@ def test_two_processes_train_resume_and_match_one_process_with_two_devices(tmp_p
     assert _train_metrics(_rows(run)) == _train_metrics(_rows(ref))
     with open(os.path.join(run, "eval.json")) as a, open(os.path.join(ref, "eval.json")) as b:
         assert json.load(a) == json.load(b)
+
+
+def test_a_ctrl_c_on_one_process_stops_every_process_at_the_same_chunk(tmp_path):
+    """Ctrl-C reaches process 1 only: both stop after the same chunk, checkpointed, with exit
+    status 130 (without agreeing, process 0 would wait in the next chunk's collectives)."""
+    import signal
+    import time
+
+    cmd = [sys.executable, "-m", "experiments.switches", *FLAGS, "--total-steps", "800000"]
+    cmd += ["--out", str(tmp_path), "--time-limit", "300"]
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    multi = ["--coordinator", f"localhost:{port}", "--num-processes", "2"]
+    procs = [
+        subprocess.Popen(
+            [*cmd, *multi, "--process-id", str(i)],
+            env=_env(1),
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    for p in procs:  # wait until both train (the Ctrl-C handler is set after the compile)
+        for line in p.stdout:
+            if line.startswith("compiled in"):
+                break
+    time.sleep(3)
+    procs[1].send_signal(signal.SIGINT)
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [130, 130], outs[1][-2000:]
+    (run,) = [os.path.join(tmp_path, d) for d in os.listdir(tmp_path)]
+    ckpts = sorted(os.listdir(os.path.join(run, "checkpoints")))
+    chunk = int(ckpts[-1].split("_")[1])  # the chunk both stopped after, saved with both shards
+    assert [r["env_steps"] for r in _rows(run)][-1] == chunk * 80
+    assert chunk < 10_000  # stopped long before its 800,000 steps
