@@ -94,16 +94,7 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
         run_main([*argv, "--time-limit", "0"], monkeypatch)
 
 
-def test_ctrl_c_and_a_crash_leave_a_run_that_resumes_cleanly(tmp_path, monkeypatch):
-    """Ctrl-C while chunk 3 runs checkpoints the state after chunk 2 under chunk 2 (not the
-    state being computed); rows logged past the checkpoint (a crash) are dropped on resume."""
-    import glob
-
-    import jax
-    import numpy as np
-
-    from seqsoac_jax import checkpoint
-
+def _interrupt_argv(tmp_path) -> list[str]:
     argv = [
         "--num-envs",
         "4",
@@ -115,20 +106,44 @@ def test_ctrl_c_and_a_crash_leave_a_run_that_resumes_cleanly(tmp_path, monkeypat
         str(tmp_path),
     ]
     argv += ["--eval-episodes", "1", "--checkpoint-every", "10", "--no-tensorboard"]
-    argv += ["--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
+    return [*argv, "--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
+
+
+def _run_interrupted_in_chunk_3(argv, interrupt, monkeypatch) -> int:
+    """Train with `interrupt()` called while chunk 3 runs (at its metrics fetch); the exit code."""
+    import jax
+
     real, calls = jax.device_get, []
 
-    def interrupted_in_chunk_3(x):
+    def device_get(x):
         calls.append(1)
         if len(calls) == 3:
-            raise KeyboardInterrupt
+            interrupt()
         return real(x)
 
-    monkeypatch.setattr(jax, "device_get", interrupted_in_chunk_3)
+    monkeypatch.setattr(jax, "device_get", device_get)
     with pytest.raises(SystemExit) as stop:
         run_main(argv, monkeypatch)
     monkeypatch.setattr(jax, "device_get", real)
-    assert stop.value.code == 130
+    return stop.value.code
+
+
+def test_ctrl_c_and_a_crash_leave_a_run_that_resumes_cleanly(tmp_path, monkeypatch):
+    """Ctrl-C while chunk 3 runs checkpoints the state after chunk 2 under chunk 2 (not the
+    state being computed); rows logged past the checkpoint (a crash) are dropped on resume."""
+    import glob
+
+    import jax
+    import numpy as np
+
+    from seqsoac_jax import checkpoint
+
+    argv = _interrupt_argv(tmp_path)
+
+    def second_ctrl_c():
+        raise KeyboardInterrupt
+
+    assert _run_interrupted_in_chunk_3(argv, second_ctrl_c, monkeypatch) == 130
     (run,) = glob.glob(str(tmp_path / "switches__*"))
     path = checkpoint.latest(run)
     assert path.endswith("ckpt_00000002")
@@ -159,35 +174,14 @@ def test_first_ctrl_c_stops_after_the_chunk_in_flight_with_its_checkpoint(tmp_pa
     import glob
     import signal
 
-    import jax
-
     from seqsoac_jax import checkpoint
 
-    argv = [
-        "--num-envs",
-        "4",
-        "--chunk-steps",
-        "10",
-        "--total-steps",
-        "160",
-        "--out",
-        str(tmp_path),
-    ]
-    argv += ["--eval-episodes", "1", "--checkpoint-every", "10", "--no-tensorboard"]
-    argv += ["--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
-    real, calls = jax.device_get, []
+    argv = _interrupt_argv(tmp_path)
 
-    def ctrl_c_in_chunk_3(x):
-        calls.append(1)
-        if len(calls) == 3:
-            os.kill(os.getpid(), signal.SIGINT)  # the handler only asks to stop
-        return real(x)
+    def first_ctrl_c():
+        os.kill(os.getpid(), signal.SIGINT)  # the handler only asks to stop
 
-    monkeypatch.setattr(jax, "device_get", ctrl_c_in_chunk_3)
-    with pytest.raises(SystemExit) as stop:
-        run_main(argv, monkeypatch)
-    monkeypatch.setattr(jax, "device_get", real)
-    assert stop.value.code == 130
+    assert _run_interrupted_in_chunk_3(argv, first_ctrl_c, monkeypatch) == 130
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
     (run,) = glob.glob(str(tmp_path / "switches__*"))
     assert checkpoint.latest(run).endswith("ckpt_00000003")  # chunk 3 finished and saved

@@ -35,11 +35,19 @@ def _train(argv: list[str], processes: int) -> None:
         out = subprocess.run(cmd, env=_env(2), cwd=ROOT, capture_output=True, text=True)
         assert out.returncode == 0, out.stderr[-3000:]
         return
+    procs = _launch(cmd, processes)
+    outs = [p.communicate(timeout=600)[0] for p in procs]
+    for p, out in zip(procs, outs, strict=True):
+        assert p.returncode == 0, out[-3000:]
+
+
+def _launch(cmd: list[str], processes: int) -> list[subprocess.Popen]:
+    """`cmd` as one process per id of a multi-host run on this machine, one device each."""
     with socket.socket() as s:  # a free port for the coordinator
         s.bind(("localhost", 0))
         port = s.getsockname()[1]
     multi = ["--coordinator", f"localhost:{port}", "--num-processes", str(processes)]
-    procs = [
+    return [
         subprocess.Popen(
             [*cmd, *multi, "--process-id", str(i)],
             env=_env(1),
@@ -50,9 +58,6 @@ def _train(argv: list[str], processes: int) -> None:
         )
         for i in range(processes)
     ]
-    outs = [p.communicate(timeout=600)[0] for p in procs]
-    for p, out in zip(procs, outs, strict=True):
-        assert p.returncode == 0, out[-3000:]
 
 
 def _rows(run: str) -> list[dict]:
@@ -90,21 +95,7 @@ def test_a_ctrl_c_on_one_process_stops_every_process_at_the_same_chunk(tmp_path)
 
     cmd = [sys.executable, "-m", "experiments.switches", *FLAGS, "--total-steps", "800000"]
     cmd += ["--out", str(tmp_path), "--time-limit", "300"]
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        port = s.getsockname()[1]
-    multi = ["--coordinator", f"localhost:{port}", "--num-processes", "2"]
-    procs = [
-        subprocess.Popen(
-            [*cmd, *multi, "--process-id", str(i)],
-            env=_env(1),
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        for i in range(2)
-    ]
+    procs = _launch(cmd, 2)
     for p in procs:  # wait until both train (the Ctrl-C handler is set after the compile)
         for line in p.stdout:
             if line.startswith("compiled in"):
