@@ -26,14 +26,15 @@ def latest(run_dir: str) -> str | None:
     root = os.path.join(run_dir, "checkpoints")
     if not os.path.isdir(root):
         return None
-    done = [
-        d
-        for d in os.listdir(root)
-        if d.startswith("ckpt_") and os.path.exists(os.path.join(root, d, META))
-    ]
-    if not done:
-        return None
-    return os.path.join(root, max(done, key=lambda d: int(d.split("_")[1])))
+    done = _complete(root)
+    return os.path.join(root, done[-1]) if done else None
+
+
+def _complete(root: str) -> list[str]:
+    """The complete checkpoints (meta file written) in `root`, oldest first (names are
+    zero-padded chunk numbers)."""
+    names = sorted(d for d in os.listdir(root) if d.startswith("ckpt_"))
+    return [d for d in names if os.path.exists(os.path.join(root, d, META))]
 
 
 KEEP = 2  # checkpoints kept per run (each holds the replay buffers: GBs on a GPU run)
@@ -68,7 +69,7 @@ def _prune(root: str, keep: int) -> None:
     short) older than the newest complete one; a meta file goes first, so that a removal cut
     short leaves no checkpoint that looks complete."""
     names = sorted(d for d in os.listdir(root) if d.startswith("ckpt_"))
-    done = [d for d in names if os.path.exists(os.path.join(root, d, META))]
+    done = _complete(root)
     drop = set(done[: max(0, len(done) - keep)])
     if done:
         drop |= {d for d in names if d < done[-1] and d not in done}
