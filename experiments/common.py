@@ -144,13 +144,18 @@ def build(env_name: str, args: Args):
 
 
 class Logger:
-    def __init__(self, run_dir: str, tensorboard: bool):
+    """metrics.jsonl and TensorBoard. A resumed run passes `resumed_at` (the checkpoint's env
+    steps): TensorBoard then discards the events logged past it before the stop (they are
+    trained again), as _truncate_log does for the JSONL rows."""
+
+    def __init__(self, run_dir: str, tensorboard: bool, resumed_at: int | None = None):
         self.jsonl = open(os.path.join(run_dir, "metrics.jsonl"), "a")
         self.tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter
 
-            self.tb = SummaryWriter(os.path.join(run_dir, "tb"))
+            purge = None if resumed_at is None else resumed_at + 1
+            self.tb = SummaryWriter(os.path.join(run_dir, "tb"), purge_step=purge)
 
     def log(self, step: int, metrics: dict):
         self.jsonl.write(json.dumps({"env_steps": step, **metrics}) + "\n")
@@ -231,7 +236,8 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     train_s = 0.0
     if args.resume:  # before the logger appends: rows past the checkpoint are trained again
         train_s = _agreed(_truncate_log(run_dir, start * steps_per_chunk) if primary else 0.0)
-    logger = Logger(run_dir, args.tensorboard) if primary else None
+    resumed_at = start * steps_per_chunk if args.resume else None
+    logger = Logger(run_dir, args.tensorboard, resumed_at) if primary else None
     bar = tqdm(
         total=cfg.num_chunks,
         initial=start,

@@ -164,10 +164,43 @@ def test_ctrl_c_and_a_crash_leave_a_run_that_resumes_cleanly(tmp_path, monkeypat
 
     with open(os.path.join(run, "metrics.jsonl"), "a") as f:  # chunk 3 logged, then a crash
         f.write(json.dumps({**rows[-1], "env_steps": 120, "perf/train_s": 1e6}) + "\n")
-    assert run_main([*argv, "--resume", run], monkeypatch) == run
+    from tensorboardX import SummaryWriter
+
+    with SummaryWriter(os.path.join(run, "tb")) as tb:  # ... to TensorBoard as well
+        tb.add_scalar("perf/train_s", 1e6, 120)
+    resumed = [a for a in argv if a != "--no-tensorboard"]
+    assert run_main([*resumed, "--resume", run], monkeypatch) == run
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert [r["env_steps"] for r in rows] == [40, 80, 120, 160]
     assert rows[2]["perf/train_s"] < 1e5  # counted on from chunk 2's, not the dropped row's
+    shown = _tensorboard_scalars(os.path.join(run, "tb"), "perf/train_s")
+    assert [step for step, _ in shown] == [120, 160] and shown[0][1] < 1e5
+
+
+def _tensorboard_scalars(logdir: str, tag: str) -> list[tuple[int, float]]:
+    """(step, value) of `tag` as TensorBoard shows it: its event files read in write order, and
+    a session start at step P hides the events before it at steps >= P (a purge)."""
+    import glob
+    import struct
+
+    from tensorboardX.proto.event_pb2 import Event, SessionLog
+
+    events = []
+    for path in glob.glob(os.path.join(logdir, "events.out.tfevents.*")):
+        data = open(path, "rb").read()
+        at = 0
+        while at < len(data):  # TFRecord: length, its CRC, the record, the record's CRC
+            (n,) = struct.unpack("<Q", data[at : at + 8])
+            events.append(Event.FromString(data[at + 12 : at + 12 + n]))
+            at += 12 + n + 4
+    shown = []
+    for e in sorted(events, key=lambda e: e.wall_time):
+        if e.HasField("session_log") and e.session_log.status == SessionLog.START:
+            shown = [(s, v) for s, v in shown if s < e.step]
+        for v in e.summary.value:
+            if v.tag == tag:
+                shown.append((e.step, v.simple_value))
+    return shown
 
 
 def test_first_ctrl_c_stops_after_the_chunk_in_flight_with_its_checkpoint(tmp_path, monkeypatch):
