@@ -52,12 +52,13 @@ probes)
   ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
-  # figures, the table and the physics check; the checkpoints (replay buffers: GBs) are dropped.
+  # figures, the table, the physics check and each run's video (rendered with EGL); the
+  # checkpoints (replay buffers: GBs) are dropped.
   env=${3:-bring_ball}
-  run "reproduce_$env" 570 python -m experiments.reproduce --env "$env" --seeds 3 \
+  MUJOCO_GL=egl run "reproduce_$env" 570 python -m experiments.reproduce --env "$env" --seeds 3 \
     --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-210}" --out "$logs/repro_$env" --models "$M" \
     --chunk-steps 100 --eval-episodes 4 --checkpoint-every 1000000 --no-tensorboard \
-    --override buffer_size=300000
+    --video --override buffer_size=300000
   rm -rf "$logs/repro_$env"/*/checkpoints
   ;;
 *)

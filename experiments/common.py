@@ -65,6 +65,10 @@ class Args:
     check_physics: str | None = None
     """also evaluate the final networks under this physics config (e.g. bring_ball's fidelity,
     to check what `fast` trained): eval_<NAME>.json / .npz beside eval.json"""
+    video: bool = False
+    """after training, write an option-annotated video of seed 0's first evaluation episode
+    (eval_episode.mp4, or .gif without ffmpeg); MuJoCo tasks render with MUJOCO_GL=osmesa (CPU)
+    or egl (GPU)"""
     override: tuple[str, ...] = ()
     """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
     tensorboard: bool = True
@@ -336,6 +340,14 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
             brief = {k: v for k, v in summary.items() if "per_seed" not in k}
             print(f"evaluation under {args.check_physics!r} physics:", json.dumps(brief))
+    if args.video and primary:
+        from experiments.evaluate import write_video
+
+        try:  # the run itself is saved: a failed render says why and goes on
+            path = write_video(run_dir, env_name, learner, params, target_critic, cfg.seed + 1)
+            print(f"video: {path}")
+        except Exception as e:
+            print(f"warning: no video ({type(e).__name__}: {e}); set MUJOCO_GL=egl or osmesa")
     return run_dir
 
 

@@ -41,6 +41,28 @@ def render_frames(env_name: str, env, data) -> list:
     return render(env, SimpleNamespace(data=data))
 
 
+def write_video(
+    run_dir: str, env_name: str, learner, params, target_critic, seed: int, suffix: str = ""
+) -> str:
+    """An option-annotated video of one deterministic episode of seed 0's networks (a run's
+    [devices, seeds, ...]): `eval_episode<suffix>.mp4` (or .gif) in `run_dir`; the path."""
+    from experiments import video
+
+    params = jax.tree.map(lambda x: x[0, 0], params)  # device 0, seed 0
+    target = jax.tree.map(lambda x: x[0, 0], target_critic)
+    one = jax.jit(lambda k: learner.evaluate(params, target, k, 1, record=True))(
+        jax.random.PRNGKey(seed)
+    )
+    one = jax.device_get(one)
+    t = learner.env.episode_length - 1  # the last step's data already belongs to the next episode
+    data = jax.tree.map(lambda x: np.asarray(x[:t]), one["data"])
+    frames = render_frames(env_name, learner.env, data)
+    frames = video.annotate(
+        frames, one["option"][:t, 0], one["task_potential"][:t, 0], learner.spec.names
+    )
+    return video.write(frames, os.path.join(run_dir, f"eval_episode{suffix}"), fps=25)
+
+
 def main(argv=None):
     from experiments.common import evaluate_run, save_evaluation
     from seqsoac_jax.train import Learner
@@ -99,21 +121,7 @@ def main(argv=None):
     print(json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}, indent=2))
 
     if a.video:
-        from experiments import video
-
-        params = jax.tree.map(lambda x: x[0, 0], params)  # device 0, seed 0
-        target = jax.tree.map(lambda x: x[0, 0], target_critic)
-        one = jax.jit(lambda k: learner.evaluate(params, target, k, 1, record=True))(
-            jax.random.PRNGKey(a.seed)
-        )
-        one = jax.device_get(one)
-        t = env.episode_length - 1  # the last step's data already belongs to the next episode
-        data = jax.tree.map(lambda x: np.asarray(x[:t]), one["data"])
-        frames = render_frames(run["env"], env, data)
-        frames = video.annotate(
-            frames, one["option"][:t, 0], one["task_potential"][:t, 0], learner.spec.names
-        )
-        path = video.write(frames, os.path.join(a.run, f"eval_episode{suffix}"), fps=25)
+        path = write_video(a.run, run["env"], learner, params, target_critic, a.seed, suffix)
         print(f"video: {path}")
     return summary
 

@@ -230,7 +230,7 @@ def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
     argv = ["--env", "switches", "--agents", "options-chain", "sac", "--seeds", "1"]
     argv += ["--num-envs", "4", "--total-steps", "80", "--out", str(out)]  # preset: fast
     argv += ["--chunk-steps", "20", "--eval-episodes", "1", "--override", "batch_size=8"]
-    argv += ["buffer_size=256", "learning_starts=8"]
+    argv += ["buffer_size=256", "learning_starts=8", "--video"]  # the rest: to the runs
     stale = out / "switches__option-critic__0__20200101-000000"  # an older invocation's run
     stale.mkdir(parents=True)
     (stale / "eval.json").write_text("{}")
@@ -239,6 +239,8 @@ def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
     text = (out / "RESULTS.md").read_text()
     assert "| switches | options-chain | 1 | 80 |" in text and "| switches | sac | 1 | 80 |" in text
     assert "option-critic" not in text.split("| claim")[0]  # the stale run is not reported
+    videos = [f for r in out.glob("switches__*__0__2*") for f in os.listdir(r) if "episode" in f]
+    assert len(videos) == 2 and all(f.startswith("eval_episode.") for f in videos)
 
 
 def test_bring_ball_trains_and_checks_the_fidelity_physics(tmp_path, monkeypatch):
