@@ -1,7 +1,9 @@
 """The Door task (Section 4.2.1): Φ_reach, g_grasp, Φ_pull, Eqs. (4.4)/(4.5), count features.
 
 - Φ_reach = tolerance_potential(|eef - handle centre|, 0.8, 25): eef = robosuite's grip_site,
-  handle centre = the door's `handle` site.
+  handle centre = the door's `handle` site: the thesis's "center of the door handle" read as
+  the point robosuite's own Door reward reaches for (`handle_pos`), near the bar's free end
+  rather than at the middle of its length.
 - g_grasp: some test point on the handle's centre line lies in the convex hull of the finger
   points (`hull.in_hull`), and the mean of the three proximal (actuated) finger joints is below
   0.55 rad. Sign convention (checked on the model): a finger joint at 0 is closed, 1.51 open
