@@ -53,13 +53,15 @@ probes)
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
-  # checkpoints (replay buffers: GBs) are dropped.
+  # checkpoints (replay buffers: GBs) are dropped and the rest packed into one archive
+  # (LOGDIR/repro_ENV.tgz), so that a copy of LOGDIR only two folders deep keeps all of it.
   env=${3:-bring_ball}
   MUJOCO_GL=egl run "reproduce_$env" 570 python -m experiments.reproduce --env "$env" --seeds 3 \
-    --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-210}" --out "$logs/repro_$env" --models "$M" \
+    --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-180}" --out "$logs/repro_$env" --models "$M" \
     --chunk-steps 100 --eval-episodes 4 --checkpoint-every 1000000 --no-tensorboard \
     --video --override buffer_size=300000
   rm -rf "$logs/repro_$env"/*/checkpoints
+  tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
   ;;
 *)
   echo "unknown group $group (goals, probes, reproduce)" >&2
