@@ -33,8 +33,8 @@ goals)
     --agents options-chain brax-sac
   run sweep 120 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 50 --variants fast fast+it10/10
-  run door 100 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
-    --num-envs 8192 --steps 20 --variants fast
+  run door 160 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 8192 --steps 20 --variants fast fast+it5/5
   run door_breakdown 120 python -m benchmarks.step_breakdown --env door --physics fast \
     --models "$M" --num-envs 8192
   ;;
