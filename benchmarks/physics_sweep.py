@@ -17,7 +17,9 @@ ratios between them are like for like. The variants:
 - `dt5`: a 0.005 s timestep, 2 physics steps per 0.01 s control step (`fast`: 0.0025 s, 4).
 
 The door's `fast` keeps 12 contacts and 10/10 iterations at 0.005 s x 10 (the thesis's 10
-controller outputs per action, so the timestep is not swept).
+controller outputs per action, so the timestep is not swept). `--grasp N` then runs the
+scripted controller under each variant from N initial states: bring_ball's grasps in MJX, the
+door's openings on CPU MuJoCo with the same solver options (`envs.door.scripted.opener_table`).
 
     python -m benchmarks.physics_sweep --model-dir exported_models/bring_ball --num-envs 4096
     python -m benchmarks.physics_sweep --env door --model-dir exported_models/door --num-envs 8192
@@ -37,6 +39,7 @@ from envs import mjx_small_cholesky, mjx_tree_barrier
 from envs.bring_ball import model as bring_ball_model
 from envs.bring_ball.fidelity import grasp_table
 from envs.door import model as door_model
+from envs.door.scripted import opener_table
 
 BRING_BALL_VARIANTS = {
     "fast": {},
@@ -82,7 +85,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--num-envs", type=int, nargs="+", default=[4096])
     p.add_argument("--steps", type=int, default=100, help="steps per timed scan; 0: none")
     p.add_argument("--model-dir", default=None)
-    p.add_argument("--grasp", type=int, default=0, help="then the scripted-grasp table, N envs")
+    p.add_argument(
+        "--grasp",
+        type=int,
+        default=0,
+        help="then the scripted controller's table over N initial states (bring_ball: grasps, "
+        "MJX; door: openings, CPU MuJoCo)",
+    )
     p.add_argument("--no-record", action="store_true")
     args = p.parse_args(argv)
     variants = VARIANTS[args.env]
@@ -90,8 +99,6 @@ def main(argv: list[str] | None = None) -> None:
     unknown = [n for n in names if n not in variants]
     if unknown:
         p.error(f"unknown {args.env} variants {unknown}; valid: {list(variants)}")
-    if args.grasp and args.env != "bring_ball":
-        p.error("--grasp is bring_ball's scripted-grasp table")
     # `SEQSOAC_MJX_TREE_BARRIER=0` times MJX without envs/mjx_tree_barrier.py's barrier,
     # `SEQSOAC_MJX_SMALL_CHOLESKY=1` with envs/mjx_small_cholesky.py's unrolled factorizations.
     suffix = "" if mjx_tree_barrier.install() else "+no-tree-barrier"
@@ -111,7 +118,9 @@ def main(argv: list[str] | None = None) -> None:
             row = {**base, "config": name + suffix, "num_envs": n, "value": value}
             append(row, None if args.no_record else RESULTS)
             print(f"{name + suffix:<40} num_envs={n:>6}: {value:>12,.0f} env steps/s", flush=True)
-    if args.grasp:
+    if args.grasp and args.env == "door":
+        opener_table([register("door", n) for n in names], args.grasp, model_dir=args.model_dir)
+    elif args.grasp:
         grasp_table(
             [register(args.env, n) for n in names],
             args.grasp,

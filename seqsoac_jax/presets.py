@@ -2,9 +2,9 @@
 
 `thesis` presets copy Tables 4.5-4.9 (bring_ball, γ = 0.98) and 4.14-4.18 (door, γ = 0.95); per
 option values are in chain order (reach, grasp, place / pull). The grasp options have no actor, so
-their actor learning rates are unused (and their α is 0). The thesis gives no batch size, buffer size or update
-ratio: these are the project's choices (batch 256 per option, 10^6 transitions per option, one
-gradient step per option per vectorised step).
+their actor learning rates are unused (and their α is 0). The thesis gives no batch size, buffer
+size or update ratio: these are the project's choices (batch 256 per option, 10^6 transitions per
+option, one gradient step per option per vectorised step).
 """
 
 from __future__ import annotations
