@@ -59,24 +59,11 @@ def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks
     }
 
 
-def _brax_jax_compat() -> None:
-    """brax 0.14.2 (the newest) still calls `jax.device_put_replicated`, which jax 0.10 turned
-    into an error: give it the documented replacement (a copy per device on a leading axis; its
-    pmap places them)."""
-    if "device_put_replicated" in vars(jax):
-        return
-
-    def device_put_replicated(x, devices):
-        return jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * len(devices)), x)
-
-    jax.device_put_replicated = device_put_replicated
-
-
 def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
-    _brax_jax_compat()
-    from brax.training.agents.sac import train as brax_sac
+    from envs.brax_adapter import BraxEnv, brax_jax_compat
 
-    from envs.bring_ball.brax_adapter import BraxEnv
+    brax_jax_compat()
+    from brax.training.agents.sac import train as brax_sac
 
     adapter = BraxEnv(env)
     sps = []

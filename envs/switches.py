@@ -147,6 +147,10 @@ class Switches(Env):
         self.episode_length = self.config.episode_length
         self.validate()
 
+    def task_state(self, data: dict) -> dict:
+        """The env's data is the task's state (positions and switch flags)."""
+        return data
+
     def _observe(self, s) -> jax.Array:
         return jnp.concatenate(
             [

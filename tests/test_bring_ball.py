@@ -451,7 +451,7 @@ def test_fidelity_mjx_tracks_cpu_mujoco(fidelity, fast, resets):
 def test_brax_adapter_shapes_under_brax_training_wrappers(fast):
     from brax.envs.wrappers import training
 
-    from envs.bring_ball.brax_adapter import BraxEnv
+    from envs.brax_adapter import BraxEnv
 
     benv = BraxEnv(fast)
     assert benv.observation_size == 44 and benv.action_size == 5 and benv.backend == "mjx"

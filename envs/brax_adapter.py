@@ -1,6 +1,7 @@
-"""`BraxEnv`: any `envs.base.Env` (here BringBall) as a `brax.envs.base.Env`.
+"""`BraxEnv`: any `envs.base.Env` (BringBall, Door, Switches) as a `brax.envs.base.Env`.
 
-So `brax.training.agents.sac.train(environment=BraxEnv(env), ...)` trains on it unchanged:
+So Brax's trainers, `brax.training.agents.sac.train(environment=BraxEnv(env), ...)` and
+`brax.training.agents.ppo.train(...)`, train on it unchanged:
 `reset(rng)` / `step(state, action)` return a brax `State` whose `pipeline_state` is the env's
 data (an `mjx.Data`), `reward` = Φ_task(s') - Φ_task(s) (the SAC baseline's flat reward),
 `done` = 0 (no terminal states; brax's EpisodeWrapper adds the time limit), and the env's
@@ -16,6 +17,7 @@ also reuses one initial state per env, the pitfall DESIGN.md warns of; our Batch
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 from brax.envs.base import Env as _BraxBase
 from brax.envs.base import State as BraxState
 
@@ -23,7 +25,7 @@ from envs.base import Env, State
 
 
 class BraxEnv(_BraxBase):
-    """A brax view of `env`; `env` must offer `stage_values(data)` (as BringBall does)."""
+    """A brax view of `env`; `env` must offer `stage_values(data)` (every env here does)."""
 
     def __init__(self, env: Env):
         self.env = env
@@ -57,3 +59,16 @@ class BraxEnv(_BraxBase):
     @property
     def backend(self) -> str:
         return "mjx"
+
+
+def brax_jax_compat() -> None:
+    """brax 0.14.2 (the newest) still calls `jax.device_put_replicated`, which jax 0.10 turned
+    into an error: give it the documented replacement (a copy per device on a leading axis; its
+    pmap places them)."""
+    if "device_put_replicated" in vars(jax):
+        return
+
+    def device_put_replicated(x, devices):
+        return jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * len(devices)), x)
+
+    jax.device_put_replicated = device_put_replicated
