@@ -458,19 +458,24 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
     )
     traj = jax.device_get(ev(params, target_critic, key))
     per_seed_use = [
-        option_use(learner.env.task, traj["option"][i], traj["stage_values"][i])
+        option_use(
+            learner.env.task,
+            traj["option"][i],
+            traj["stage_values"][i],
+            traj["task_potential"][i],
+        )
         for i in range(traj["option"].shape[0])
     ]
+    sac = learner.spec.execution == "sac"  # one option for the whole task: no partition
+    partition = lambda k: None if sac else float(np.mean([u[k].mean() for u in per_seed_use]))  # noqa: E731
     max_pot = traj["max_potential"].mean(1)
     return {
         "eval/max_task_potential": float(max_pot.mean()),
         "eval/max_task_potential_std": float(max_pot.std()),
         "eval/max_task_potential/per_seed": [float(x) for x in max_pot],
         "eval/episode_return": float(traj["return"].mean()),
-        # SAC has one option for the whole task: no partition to score.
-        "eval/partition_score": None
-        if learner.spec.execution == "sac"
-        else float(np.mean([u["partitioned"].mean() for u in per_seed_use])),
+        "eval/partition_score": partition("partitioned"),
+        "eval/partition_score_whole_episode": partition("partitioned_whole"),
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
     }, traj

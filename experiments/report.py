@@ -5,7 +5,9 @@
 Per (env, agent), over all seeds of all given runs: the final max composite task potential
 (mean ± std over seeds of the last `--last` logged chunks in which episodes ended), env steps
 and training wall-clock until the seed mean first reaches 80 % of the upper bound, the
-evaluation's partition score and the final episode return, and the evaluation's max potential.
+evaluation's partition score (until each episode's maximum potential; over the whole episode
+in parentheses, seqsoac_jax.evaluation) and the final episode return, and the evaluation's max
+potential.
 Then each claim of the thesis is marked reproduced or not, with the numbers it rests on; a claim
 whose runs are missing is marked "not run", and one whose numbers are missing (no training
 episode finished) "undetermined".
@@ -73,8 +75,10 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
             first = next(r for r in env_runs if r["agent"] == agent)
             seconds = _train_seconds(first)[: len(steps)]
             evals = [r["eval_summary"] for r in env_runs if r["agent"] == agent]
-            partition = [e["eval/partition_score"] for e in evals if e]
-            partition = [x for x in partition if x is not None]  # None: SAC has no partition
+            partition, whole = (  # None: SAC has no partition; runs before the whole-
+                [e.get(k) for e in evals if e and e.get(k) is not None]  # episode score: none
+                for k in ("eval/partition_score", "eval/partition_score_whole_episode")
+            )
             eval_max = [
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e
             ]
@@ -87,6 +91,7 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 "steps_to_80": int(steps[hit[0]]) if hit.size else None,
                 "seconds_to_80": float(seconds[hit[0]]) if hit.size else None,
                 "partition": float(np.mean(partition)) if partition else None,
+                "partition_whole": float(np.mean(whole)) if whole else None,
                 "eval_max": float(np.mean(eval_max)) if eval_max else None,
                 "final_return": final_return,
                 "bound": bound,
@@ -170,8 +175,8 @@ def _fmt_steps(t: dict) -> str:
 
 def markdown(table, claim_rows, sources: list[str], checks: list[dict] = ()) -> str:
     lines = [
-        "| env | agent | seeds | env steps | final max potential | steps to 80 % | "
-        "wall-clock to 80 % | partition score | final return | eval max potential |",
+        "| env | agent | seeds | env steps | final max potential | steps to 80 % | wall-clock to "
+        "80 % | partition score (whole episode) | final return | eval max potential |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for env, agents in table.items():
@@ -179,6 +184,8 @@ def markdown(table, claim_rows, sources: list[str], checks: list[dict] = ()) -> 
             to80 = "never" if r["steps_to_80"] is None else f"{r['steps_to_80']:,}"
             sec = "—" if r["seconds_to_80"] is None else f"{r['seconds_to_80'] / 60:.1f} min"
             part = "—" if r["partition"] is None else f"{r['partition']:.2f}"
+            if r.get("partition_whole") is not None:
+                part += f" ({r['partition_whole']:.2f})"
             ev = "—" if r.get("eval_max") is None else f"{r['eval_max']:.1f}"
             final = f"{r['final']:.1f} ± {r['final_std']:.1f}" if np.isfinite(r["final"]) else "—"
             ret = f"{r['final_return']:.1f}" if np.isfinite(r["final_return"]) else "—"

@@ -7,6 +7,13 @@ an option of group g is "on task" while progress == g, "behind" when g < progres
 
 `partition_score` (the share of episodes that never return to an option whose group is done)
 measures the explainability claim of Chapter 4: options used in chain order, one subtask each.
+It counts the steps until the episode first reaches its maximum task potential, where the task
+is as done as it gets in that episode. Past that point the options chain still wraps from its last
+option to the first whenever the last one terminates (Section 3.2 provides the wrap for recovery;
+at a finished task no option can add anything, so the entropy term of Eq. 3.8 holds β near 0.5
+there), and a whole 500-step episode would count every such lap. The thesis's Figures 4.4 and
+4.9 show test episodes of 150 and 50 steps. `whole_episode=True` gives the strict score over
+every step, reported beside it.
 """
 
 from __future__ import annotations
@@ -29,17 +36,32 @@ def progress(task: SequentialTask, stage_values: jnp.ndarray) -> jnp.ndarray:
     return jnp.sum(jnp.cumprod(gates, axis=-1) * task.is_gate, axis=-1)
 
 
-def option_use(task: SequentialTask, options, stage_values) -> dict[str, np.ndarray]:
+def option_use(
+    task: SequentialTask, options, stage_values, task_potential=None
+) -> dict[str, np.ndarray]:
     """Per-episode measures from an evaluation trajectory: options [T, E], stage values [T, E, N]
-    of the states the options acted in. Returns `on_task` (share of steps whose option serves the
-    current group) and `partitioned` (no step used an option behind the progress), both [E]."""
+    of the states the options acted in, and `task_potential` [T, E] of the states they led to.
+    Returns `on_task` (share of steps whose option serves the current group), `partitioned_whole`
+    (no step used an option behind the progress) and `partitioned` (the same over the steps up
+    to the first that reaches the episode's maximum task potential; every step without
+    `task_potential`), each [E]."""
     groups = jnp.asarray(option_groups(task))[jnp.asarray(options)]
     prog = progress(task, jnp.asarray(stage_values))
+    in_order = groups >= prog
+    counted = jnp.ones_like(in_order)
+    if task_potential is not None:
+        phi = jnp.asarray(task_potential)
+        done_at = jnp.argmax(phi >= phi.max(axis=0), axis=0)  # the first step at the maximum
+        counted = jnp.arange(phi.shape[0])[:, None] <= done_at
     return {
         "on_task": np.asarray(jnp.mean(groups == prog, axis=0)),
-        "partitioned": np.asarray(jnp.all(groups >= prog, axis=0)),
+        "partitioned_whole": np.asarray(jnp.all(in_order, axis=0)),
+        "partitioned": np.asarray(jnp.all(in_order | ~counted, axis=0)),
     }
 
 
-def partition_score(task: SequentialTask, options, stage_values) -> float:
-    return float(np.mean(option_use(task, options, stage_values)["partitioned"]))
+def partition_score(
+    task: SequentialTask, options, stage_values, task_potential=None, whole_episode=False
+) -> float:
+    use = option_use(task, options, stage_values, task_potential)
+    return float(np.mean(use["partitioned_whole" if whole_episode else "partitioned"]))
