@@ -71,7 +71,12 @@ def door_thesis(execution: str = "options-chain") -> AgentConfig:
 
 
 def switches_fast(execution: str = "options-chain") -> AgentConfig:
-    """Small networks and fast learning rates: the toy task learns in well under a minute (CPU)."""
+    """Small networks and fast learning rates: the toy task learns in well under a minute (CPU).
+
+    Its potentials are of order 1 (the thesis's tasks: 25-100), so the termination entropy
+    weight is 0.01 and the termination rate 1e-3: with κ 0.05 and 1e-4, β stayed near 0.5 and the
+    chain lapped through its options every few steps (3 seeds, 192,000 env steps: partition score
+    0.02, on-task share 0.59, against 0.85 and 0.98 with these; experiments/RESULTS.md)."""
     return AgentConfig(
         execution=execution,
         gamma=0.95,
@@ -80,9 +85,9 @@ def switches_fast(execution: str = "options-chain") -> AgentConfig:
         termination_hidden=(32, 32),
         actor_lr=1e-3,
         critic_lr=1e-3,
-        termination_lr=1e-4,
+        termination_lr=1e-3,
         alpha=0.01,
-        kappa=0.05,
+        kappa=0.01,
         batch_size=128,
         buffer_size=20_000,
         learning_starts=256,

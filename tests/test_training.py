@@ -16,11 +16,11 @@ from seqsoac_jax.train import Learner
 
 def test_options_chain_learns_switches_in_chain_order():
     """≥ 90% of the maximum composite potential (3) in evaluation, options on their own subtask
-    most of the time, on at least 2 of 3 seeds (vmapped in one program)."""
+    at ≥ 90% of the steps, on at least 2 of 3 seeds (vmapped in one program)."""
     learner = Learner(Switches(), switches_fast(), TrainConfig(num_envs=32, chunk_steps=100))
     ts = jax.jit(jax.vmap(learner.init))(jax.random.split(jax.random.PRNGKey(0), 3))
     chunk = jax.jit(jax.vmap(learner.chunk))
-    for _ in range(35):
+    for _ in range(45):
         ts, _ = chunk(ts)
     ev = jax.jit(jax.vmap(lambda p, t: learner.evaluate(p, t, jax.random.PRNGKey(9), 16)))
     traj = jax.device_get(ev(ts.params, ts.target_critic))
@@ -34,7 +34,7 @@ def test_options_chain_learns_switches_in_chain_order():
         ]
     )
     print("eval max potential per seed", max_pot, "on-task share", on_task)
-    assert np.sum((max_pot >= 0.9 * 3.0) & (on_task >= 0.6)) >= 2
+    assert np.sum((max_pot >= 0.9 * 3.0) & (on_task >= 0.9)) >= 2
 
 
 SMALL = AgentConfig(
