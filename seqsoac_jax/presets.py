@@ -74,7 +74,8 @@ def switches_fast(execution: str = "options-chain") -> AgentConfig:
     """Small networks and fast learning rates: the toy task learns in well under a minute (CPU).
 
     Its potentials are of order 1 (the thesis's tasks: 25-100), so the termination entropy
-    weight is 0.01 and the termination rate 1e-3: with κ 0.05 and 1e-4, β stayed near 0.5 and the
+    weight is 0.01, about the thesis's ratio to the task's upper bound (0.01 / 3 against
+    0.5 / 125), and the termination rate 1e-3: with κ 0.05 and 1e-4, β stayed near 0.5 and the
     chain lapped through its options every few steps (3 seeds, 192,000 env steps: partition score
     0.02, on-task share 0.59, against 0.85 and 0.98 with these; experiments/RESULTS.md)."""
     return AgentConfig(
