@@ -75,10 +75,14 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
             first = next(r for r in env_runs if r["agent"] == agent)
             seconds = _train_seconds(first)[: len(steps)]
             evals = [r["eval_summary"] for r in env_runs if r["agent"] == agent]
-            partition, whole = (  # None: SAC has no partition; runs before the whole-
-                [e.get(k) for e in evals if e and e.get(k) is not None]  # episode score: none
-                for k in ("eval/partition_score", "eval/partition_score_whole_episode")
-            )
+            # None: SAC has no partition. Runs evaluated before the windowed score have only
+            # eval/partition_score, over the whole episode: they count as whole-episode scores.
+            new = [e for e in evals if e and "eval/partition_score_whole_episode" in e]
+            old = [e for e in evals if e and e not in new]
+            partition = [e["eval/partition_score"] for e in new]
+            whole = [e["eval/partition_score_whole_episode"] for e in new]
+            whole += [e.get("eval/partition_score") for e in old]
+            partition, whole = ([x for x in v if x is not None] for v in (partition, whole))
             eval_max = [
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e
             ]
@@ -157,7 +161,17 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
             if need(env, *agents[:2]) and None not in (table[env][a][key] for a in agents[:2]):
                 chain, oc = (table[env][a][key] for a in agents[:2])
                 verdict = _verdict(chain > oc, chain, oc)
-                out.append((claim, verdict, f"{name}: chain {chain:.3g}, OC {oc:.3g}"))
+                evidence = f"{name}: chain {chain:.3g}, OC {oc:.3g}"
+                finals = [table[env][a]["final"] for a in agents[:2]]
+                apart = abs(finals[0] - finals[1]) > SIMILAR * table[env][agents[0]]["bound"]
+                if key == "partition" and apart and verdict != "undetermined":
+                    # An agent that stops early has fewer stages to go back from: the thesis
+                    # compares option use "with comparable levels of proficiency" (Section 4.1).
+                    verdict = "undetermined"
+                    evidence += (
+                        f"; final potentials differ (chain {finals[0]:.1f}, OC {finals[1]:.1f})"
+                    )
+                out.append((claim, verdict, evidence))
             else:
                 out.append((claim, "not run", "needs options-chain and option-critic runs"))
     return out

@@ -7,13 +7,13 @@ an option of group g is "on task" while progress == g, "behind" when g < progres
 
 `partition_score` (the share of episodes that never return to an option whose group is done)
 measures the explainability claim of Chapter 4: options used in chain order, one subtask each.
-It counts the steps until the episode first reaches its maximum task potential, where the task
-is as done as it gets in that episode. Past that point the options chain still wraps from its last
-option to the first whenever the last one terminates (Section 3.2 provides the wrap for recovery;
-at a finished task no option can add anything, so the entropy term of Eq. 3.8 holds β near 0.5
-there), and a whole 500-step episode would count every such lap. The thesis's Figures 4.4 and
-4.9 show test episodes of 150 and 50 steps. `whole_episode=True` gives the strict score over
-every step, reported beside it.
+It counts the steps until the episode first comes within 0.1 % of its maximum task potential,
+where the task is as done as it gets in that episode. Past that point the options chain still
+wraps from its last option to the first whenever the last one terminates (Section 3.2 provides
+the wrap for recovery; at a finished task no option can add anything, so the entropy term of
+Eq. 3.8 holds β near 0.5 there), and a whole 500-step episode would count every such lap. The
+thesis's Figures 4.4 and 4.9 show test episodes of 150 and 50 steps. `whole_episode=True` gives
+the strict score over every step, reported beside it.
 """
 
 from __future__ import annotations
@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from seqsoac_jax.tasks import SequentialTask
+
+MAX_TOLERANCE = 1e-3  # "at the maximum": within 0.1 % of it
 
 
 def option_groups(task: SequentialTask) -> np.ndarray:
@@ -43,20 +45,25 @@ def option_use(
     of the states the options acted in, and `task_potential` [T, E] of the states they led to.
     Returns `on_task` (share of steps whose option serves the current group), `partitioned_whole`
     (no step used an option behind the progress) and `partitioned` (the same over the steps up
-    to the first that reaches the episode's maximum task potential; every step without
-    `task_potential`), each [E]."""
+    to the first within MAX_TOLERANCE of the episode's maximum task potential; every step
+    without `task_potential`; False for an episode with a NaN potential), each [E]."""
     groups = jnp.asarray(option_groups(task))[jnp.asarray(options)]
     prog = progress(task, jnp.asarray(stage_values))
     in_order = groups >= prog
     counted = jnp.ones_like(in_order)
+    finite = jnp.ones(in_order.shape[1], bool)
     if task_potential is not None:
         phi = jnp.asarray(task_potential)
-        done_at = jnp.argmax(phi >= phi.max(axis=0), axis=0)  # the first step at the maximum
-        counted = jnp.arange(phi.shape[0])[:, None] <= done_at
+        # The first step within MAX_TOLERANCE of the maximum: potentials level off and creep on
+        # (tanh tolerances), and laps during the creep come after the task is done.
+        best = jnp.nanmax(phi, axis=0)
+        reached = phi >= best - MAX_TOLERANCE * jnp.maximum(jnp.abs(best), 1.0)
+        counted = jnp.arange(phi.shape[0])[:, None] <= jnp.argmax(reached, axis=0)
+        finite = jnp.all(jnp.isfinite(phi), axis=0)  # a NaN episode is not partitioned
     return {
         "on_task": np.asarray(jnp.mean(groups == prog, axis=0)),
         "partitioned_whole": np.asarray(jnp.all(in_order, axis=0)),
-        "partitioned": np.asarray(jnp.all(in_order | ~counted, axis=0)),
+        "partitioned": np.asarray(jnp.all(in_order | ~counted, axis=0) & finite),
     }
 
 

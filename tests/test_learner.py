@@ -267,11 +267,13 @@ def test_progress_and_groups(env):
     np.testing.assert_array_equal(use["partitioned"], [False])  # option 0 after switch 2 is on
     # With the potentials of the states reached: episode 0 returns to option 0 after its maximum
     # (the chain's wrap at a finished task), episode 1 before it (on the way).
-    options = jnp.array([[0, 0], [2, 0], [0, 4]])
-    phi = jnp.array([[1.0, 1.0], [3.0, 2.0], [2.9, 3.0]])
-    use = option_use(task, options, jnp.stack([sv, sv], 1), phi)
-    np.testing.assert_array_equal(use["partitioned"], [True, False])
-    np.testing.assert_array_equal(use["partitioned_whole"], [False, False])
+    # Episode 2 levels off and creeps on (as tanh potentials do): the lap during the creep comes
+    # after the task is done. Episode 3 has a NaN potential: not partitioned.
+    options = jnp.array([[0, 0, 0, 0], [2, 0, 2, 2], [0, 4, 0, 4]])
+    phi = jnp.array([[1.0, 1.0, 1.0, 1.0], [3.0, 2.0, 2.9999, 3.0], [2.9, 3.0, 3.0, jnp.nan]])
+    use = option_use(task, options, jnp.stack([sv] * 4, 1), phi)
+    np.testing.assert_array_equal(use["partitioned"], [True, False, True, False])
+    np.testing.assert_array_equal(use["partitioned_whole"], [False, False, False, True])
 
 
 def test_auto_reset_stays_a_branch_under_vmap(env):

@@ -18,7 +18,11 @@ def _run(env, agent, potentials, returns, partition, sps=1000.0, step=1000):
         }
         for i in range(len(potentials))
     ]
-    summary = None if partition is None else {"eval/partition_score": partition}
+    summary = (
+        None
+        if partition is None
+        else {"eval/partition_score": partition, "eval/partition_score_whole_episode": partition}
+    )
     return {"env": env, "agent": agent, "rows": rows, "eval": None, "eval_summary": summary}
 
 
@@ -57,6 +61,22 @@ def test_claim_verdicts_follow_the_numbers():
 
     low = {c: v for c, v, _ in report.claims(report.summarize(_door_runs(50.0), last=1))}
     assert low["door: all agents reach similar asymptotic potential"] == "not reproduced"
+
+    # An option-critic that stops at half the bound scores a cleaner partition (fewer stages to
+    # go back from): no verdict on cleanliness at such different proficiency.
+    runs = _door_runs()
+    stuck = np.stack([np.linspace(0, 60, 10)] * 2, 1)
+    runs[1] = _run("door", "option-critic", stuck, stuck / 3, 1.0)
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+    verdict, evidence = rows["door: the chain's option use is cleaner than option-critic's"]
+    assert verdict == "undetermined" and "final potentials differ" in evidence
+
+
+def test_runs_scored_before_the_windowed_partition_count_as_whole_episode():
+    runs = _door_runs()
+    runs[0]["eval_summary"] = {"eval/partition_score": 0.3}  # an older run's eval.json
+    chain = report.summarize(runs, last=1)["door"]["options-chain"]
+    assert chain["partition"] is None and chain["partition_whole"] == pytest.approx(0.3)
 
 
 def test_markdown_has_every_row_and_claim():
