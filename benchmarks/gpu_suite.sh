@@ -60,8 +60,10 @@ reproduce)
     --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-180}" --out "$logs/repro_$env" --models "$M" \
     --chunk-steps 100 --eval-episodes 4 --checkpoint-every 1000000 --no-tensorboard \
     --video --override buffer_size=300000
-  rm -rf "$logs/repro_$env"/*/checkpoints
-  tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
+  if [ -d "$logs/repro_$env" ]; then
+    rm -rf "$logs/repro_$env"/*/checkpoints
+    tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
+  fi
   ;;
 *)
   echo "unknown group $group (goals, probes, reproduce)" >&2

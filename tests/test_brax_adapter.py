@@ -29,7 +29,7 @@ def test_flat_reward_telescopes_across_braxs_auto_reset():
         rewards.append(np.asarray(state.reward))
         potentials.append(np.asarray(state.metrics["task_potential"]))
     rewards, potentials = np.array(rewards), np.array(potentials)
-    assert np.abs(potentials[-1] - phi0).max() > 1e-2  # the potential did move
+    assert np.abs(potentials[length - 1] - phi0).min() > 1e-3  # every env's first episode moved
     for episode in (0, 1):
         summed = rewards[episode * length : (episode + 1) * length].sum(0)
         np.testing.assert_allclose(summed, potentials[(episode + 1) * length - 1] - phi0, atol=1e-4)

@@ -116,7 +116,8 @@ def run(cpu, door_pos, door_quat, steps=200, **kw):
 
 def opener_table(physics_names, n: int, steps: int = 150, seed: int = 0, model_dir=None):
     """The scripted opener under each physics config, on CPU MuJoCo, from the same `n` door poses
-    sampled as the env's reset samples them: how many reach Φ_task > 100 and fire g_grasp, and
+    sampled as the env's reset samples them (the arm at Jaco's initial joints, without the
+    reset's joint noise): how many reach Φ_task > 100 and fire g_grasp, and
     the mean of the episodes' max Φ_task. A faster config keeps the task only if these hold."""
     import jax
 
