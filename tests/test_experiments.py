@@ -214,8 +214,9 @@ def test_first_ctrl_c_stops_after_the_chunk_in_flight_with_its_checkpoint(tmp_pa
     def first_ctrl_c():
         os.kill(os.getpid(), signal.SIGINT)  # the handler only asks to stop
 
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN under nohup, else Python's default
     assert _run_interrupted_in_chunk_3(argv, first_ctrl_c, monkeypatch) == 130
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # the run's handler is gone again
     (run,) = glob.glob(str(tmp_path / "switches__*"))
     assert checkpoint.latest(run).endswith("ckpt_00000003")  # chunk 3 finished and saved
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
