@@ -2,6 +2,7 @@
 # The GPU figures of benchmarks/RESULTS.md, in groups that each fit a 10-minute slot on one GPU.
 #
 #   bash benchmarks/gpu_suite.sh goals  LOGDIR   # the issues' throughput goals
+#   bash benchmarks/gpu_suite.sh peer   LOGDIR   # Brax's SAC beside the goals' training figure
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
@@ -28,15 +29,22 @@ run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not
 
 case $group in
 goals)
-  run train 230 python -m benchmarks.train_throughput --env bring_ball --physics fast \
+  run train 170 python -m benchmarks.train_throughput --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 4 \
-    --agents options-chain brax-sac
+    --agents options-chain
   run sweep 120 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 50 --variants fast fast+it10/10
   run door 160 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
-    --num-envs 8192 --steps 20 --variants fast fast+it5/5
+    --num-envs 8192 --steps 20 --variants fast fast+it10/10
   run door_breakdown 120 python -m benchmarks.step_breakdown --env door --physics fast \
     --models "$M" --num-envs 8192
+  ;;
+peer)
+  # Brax's SAC on the same env and settings: it did not finish 819,200 env steps (and its three
+  # evaluations) within 215 s on one H100, so it has a slot of its own.
+  run brax 560 python -m benchmarks.train_throughput --env bring_ball --physics fast \
+    --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 2 \
+    --agents brax-sac
   ;;
 probes)
   SEQSOAC_MJX_SMALL_CHOLESKY=1 run sweep_chol 110 python -m benchmarks.physics_sweep \
@@ -66,7 +74,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, probes, reproduce)" >&2
+  echo "unknown group $group (goals, peer, probes, reproduce)" >&2
   exit 2
   ;;
 esac

@@ -16,8 +16,9 @@ ratios between them are like for like. The variants:
   `fast` of now).
 - `dt5`: a 0.005 s timestep, 2 physics steps per 0.01 s control step (`fast`: 0.0025 s, 4).
 
-The door's `fast` keeps 12 contacts and 10/10 iterations at 0.005 s x 10 (the thesis's 10
-controller outputs per action, so the timestep is not swept). `--grasp N` then runs the
+The door's `fast` keeps 12 contacts and 5/5 iterations at 0.005 s x 10 (the thesis's 10
+controller outputs per action, so the timestep is not swept); until 2026-12-15 it ran 10/10, so
+earlier door rows named `fast` in results.jsonl ran 10/10 and `fast+it5/5` is the `fast` of now. `--grasp N` then runs the
 scripted controller under each variant from N initial states: bring_ball's grasps in MJX, the
 door's openings on CPU MuJoCo with the same solver options (`envs.door.scripted.opener_table`).
 
@@ -57,8 +58,7 @@ DOOR_VARIANTS = {
     "fast": {},
     "fast+elliptic": {"cone": "elliptic"},
     "fast+cap8": {"max_contact_points": 8},
-    "fast+it5/5": {"iterations": 5, "ls_iterations": 5},
-    "fast+it5/5+cap8": {"iterations": 5, "ls_iterations": 5, "max_contact_points": 8},
+    "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # door `fast` before 2026-12-15
     "thesis": {},
 }
 

@@ -84,9 +84,10 @@ PHYSICS = {
     # "thesis": the thesis's 10 controller outputs per action at robosuite's 20 Hz control, with
     # robosuite's solver options (Newton, elliptic cones, 100 / 50 iterations, impratio 20).
     "thesis": DoorPhysics(0.005, 10),
-    # "fast": the same rate, tuned for MJX: pyramidal cones, 10 / 10 iterations, and the solver
-    # sees only the 12 nearest contacts of the 26 pairs (docs/door.md measures the difference).
-    "fast": DoorPhysics(0.005, 10, 10, 10, "pyramidal", 12),
+    # "fast": the same rate, tuned for MJX: pyramidal cones, 5 / 5 iterations (10 / 10 until
+    # 2026-12-15: 1.21x on one H100), and the solver sees only the 12 nearest contacts of the 26
+    # pairs (docs/door.md measures the difference).
+    "fast": DoorPhysics(0.005, 10, 5, 5, "pyramidal", 12),
     # "robosuite": robosuite's own 0.002 s x 25.
     "robosuite": DoorPhysics(0.002, 25),
 }
