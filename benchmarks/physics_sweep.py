@@ -18,9 +18,10 @@ ratios between them are like for like. The variants:
 
 The door's `fast` keeps 12 contacts and 5/5 iterations at 0.005 s x 10 (the thesis's 10
 controller outputs per action, so the timestep is not swept); until 2026-12-15 it ran 10/10, so
-earlier door rows named `fast` in results.jsonl ran 10/10 and `fast+it5/5` is the `fast` of now. `--grasp N` then runs the
-scripted controller under each variant from N initial states: bring_ball's grasps in MJX, the
-door's openings on CPU MuJoCo with the same solver options (`envs.door.scripted.opener_table`).
+earlier door rows named `fast` in results.jsonl ran 10/10 and `fast+it5/5` is the `fast` of now.
+`--grasp N` then runs the scripted controller under each variant from N initial states:
+bring_ball's grasps in MJX, the door's openings on CPU MuJoCo with the same solver options
+(`envs.door.scripted.opener_table`).
 
     python -m benchmarks.physics_sweep --model-dir exported_models/bring_ball --num-envs 4096
     python -m benchmarks.physics_sweep --env door --model-dir exported_models/door --num-envs 8192
