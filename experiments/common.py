@@ -417,16 +417,16 @@ def _truncate_log(run_dir: str, env_steps: int) -> float:
     path = os.path.join(run_dir, "metrics.jsonl")
     if not os.path.exists(path):
         return 0.0
-    rows = []
     with open(path) as f:
-        lines = f.read().splitlines()
+        lines = [line for line in f.read().splitlines() if line.strip()]
+    rows = []
     for line in lines:
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:  # a row cut short by a crash
             pass
     kept = [r for r in rows if r["env_steps"] <= env_steps]
-    if len(kept) < len([x for x in lines if x.strip()]):
+    if len(kept) < len(lines):
         with open(path, "w") as f:
             f.writelines(json.dumps(r) + "\n" for r in kept)
         print(f"dropped {len(lines) - len(kept)} logged rows past the checkpoint (or cut short)")
@@ -468,8 +468,12 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
         )
         for i in range(traj["option"].shape[0])
     ]
-    sac = learner.spec.execution == "sac"  # one option for the whole task: no partition
-    partition = lambda k: None if sac else float(np.mean([u[k].mean() for u in per_seed_use]))  # noqa: E731
+
+    def partition(key: str) -> float | None:  # SAC: one option for the whole task, no partition
+        if learner.spec.execution == "sac":
+            return None
+        return float(np.mean([u[key].mean() for u in per_seed_use]))
+
     max_pot = traj["max_potential"].mean(1)
     return {
         "eval/max_task_potential": float(max_pot.mean()),

@@ -75,13 +75,13 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
             first = next(r for r in env_runs if r["agent"] == agent)
             seconds = _train_seconds(first)[: len(steps)]
             evals = [r["eval_summary"] for r in env_runs if r["agent"] == agent]
-            # None: SAC has no partition. Runs evaluated before the windowed score have only
-            # eval/partition_score, over the whole episode: they count as whole-episode scores.
-            new = [e for e in evals if e and "eval/partition_score_whole_episode" in e]
-            old = [e for e in evals if e and e not in new]
-            partition = [e["eval/partition_score"] for e in new]
-            whole = [e["eval/partition_score_whole_episode"] for e in new]
-            whole += [e.get("eval/partition_score") for e in old]
+            partition, whole = [], []  # (SAC's are None: one option, no partition)
+            for e in filter(None, evals):
+                if "eval/partition_score_whole_episode" in e:
+                    partition.append(e["eval/partition_score"])
+                    whole.append(e["eval/partition_score_whole_episode"])
+                else:  # evaluated before the windowed score: its score is the whole episode's
+                    whole.append(e.get("eval/partition_score"))
             partition, whole = ([x for x in v if x is not None] for v in (partition, whole))
             eval_max = [
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e

@@ -5,15 +5,16 @@ gate, the gate included at the group's end (e.g. reach | grasp-gate ... is group
 grasp, group 1 for place). `progress` at a state is the number of leading gates that are open, so
 an option of group g is "on task" while progress == g, "behind" when g < progress.
 
-`partition_score` (the share of episodes that never return to an option whose group is done)
-measures the explainability claim of Chapter 4: options used in chain order, one subtask each.
+The partition score (`partitioned` of `option_use`, averaged over episodes: the share of
+episodes that never return to an option whose group is done) measures the explainability claim
+of Chapter 4: options used in chain order, one subtask each.
 It counts the steps until the episode first comes within 0.1 % of its maximum task potential,
 where the task is as done as it gets in that episode. Past that point the options chain still
 wraps from its last option to the first whenever the last one terminates (Section 3.2 provides
 the wrap for recovery; at a finished task no option can add anything, so the entropy term of
 Eq. 3.8 holds β near 0.5 there), and a whole 500-step episode would count every such lap. The
-thesis's Figures 4.4 and 4.9 show test episodes of 150 and 50 steps. `whole_episode=True` gives
-the strict score over every step, reported beside it.
+thesis's Figures 4.4 and 4.9 show test episodes of 150 and 50 steps. `partitioned_whole` is the
+strict score over every step, reported beside it.
 """
 
 from __future__ import annotations
@@ -65,10 +66,3 @@ def option_use(
         "partitioned_whole": np.asarray(jnp.all(in_order, axis=0)),
         "partitioned": np.asarray(jnp.all(in_order | ~counted, axis=0) & finite),
     }
-
-
-def partition_score(
-    task: SequentialTask, options, stage_values, task_potential=None, whole_episode=False
-) -> float:
-    use = option_use(task, options, stage_values, task_potential)
-    return float(np.mean(use["partitioned_whole" if whole_episode else "partitioned"]))

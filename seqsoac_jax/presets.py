@@ -77,7 +77,7 @@ def switches_fast(execution: str = "options-chain") -> AgentConfig:
     weight is 0.01, about the thesis's ratio to the task's upper bound (0.01 / 3 against
     0.5 / 125), and the termination rate 1e-3: with κ 0.05 and 1e-4, β stayed near 0.5 and the
     chain lapped through its options every few steps (3 seeds, 192,000 env steps: partition score
-    0.02, on-task share 0.59, against 0.85 and 0.98 with these; experiments/RESULTS.md)."""
+    0.02, on-task share 0.59, against 1.00 and 0.98 with these; experiments/RESULTS.md)."""
     return AgentConfig(
         execution=execution,
         gamma=0.95,

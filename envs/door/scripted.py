@@ -133,7 +133,8 @@ def opener_table(physics_names, n: int, steps: int = 150, seed: int = 0, model_d
         best = []
         for pos, quat in poses:
             _, values, _ = run(cpu, pos, quat, steps=steps)
-            best.append(((values[:, 0] + values[:, 1] * values[:, 2]).max(), values[:, 1].max()))
+            phi = jax.vmap(cpu.task.potential_from_values)(values)  # Φ_task (Def. 5)
+            best.append((float(phi.max()), values[:, 1].max()))
         phi, grasp = np.array(best).T
         print(f"{name:<20} {f'{np.sum(phi > 100)}/{n}':>22} {f'{np.sum(grasp == 1)}/{n}':>8} "
               f"{phi.mean():>16.1f}", flush=True)  # fmt: skip
