@@ -2,7 +2,7 @@
 # The GPU figures of benchmarks/RESULTS.md, in groups that each fit a 10-minute slot on one GPU.
 #
 #   bash benchmarks/gpu_suite.sh goals  LOGDIR   # the issues' throughput goals
-#   bash benchmarks/gpu_suite.sh peer   LOGDIR   # Brax's SAC beside the goals' training figure
+#   bash benchmarks/gpu_suite.sh peer   LOGDIR   # ours and Brax's SAC, side by side
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
@@ -40,11 +40,12 @@ goals)
     --models "$M" --num-envs 8192
   ;;
 peer)
-  # Brax's SAC on the same env and settings: it did not finish 819,200 env steps (and its three
-  # evaluations) within 215 s on one H100, so it has a slot of its own.
-  run brax 560 python -m benchmarks.train_throughput --env bring_ball --physics fast \
+  # Ours (options chain, SAC) and Brax's SAC on the same env and settings, in one process: Brax's
+  # compiles three programs (prefill, training epoch, evaluation) and did not finish 819,200 env
+  # steps with its three evaluations within 215 s on one H100, so this group has a slot of its own.
+  run peer 580 python -m benchmarks.train_throughput --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 2 \
-    --agents brax-sac
+    --agents options-chain sac brax-sac
   ;;
 probes)
   SEQSOAC_MJX_SMALL_CHOLESKY=1 run sweep_chol 110 python -m benchmarks.physics_sweep \
