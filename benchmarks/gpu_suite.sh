@@ -3,6 +3,7 @@
 #
 #   bash benchmarks/gpu_suite.sh goals  LOGDIR   # the issues' throughput goals
 #   bash benchmarks/gpu_suite.sh peer   LOGDIR   # ours and Brax's SAC, side by side
+#   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
@@ -13,7 +14,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals or probes}
+group=${1:?goals, peer, scale, probes or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -47,6 +48,16 @@ peer)
     --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 2 \
     --agents options-chain sac brax-sac
   ;;
+scale)
+  # The goals' env figures at larger batches (the issues ask for >= 16384 and >= 8192 envs), and
+  # bring_ball's `fidelity` goal.
+  run bring_ball_scale 210 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 32768 65536 --steps 50 --variants fast
+  run door_scale 150 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 16384 --steps 20 --variants fast
+  run fidelity 170 python -m benchmarks.env_throughput --model-dir "$M/bring_ball" \
+    --configs fidelity --num-envs 4096 16384 --steps 20 --dm-control-steps 0
+  ;;
 probes)
   SEQSOAC_MJX_SMALL_CHOLESKY=1 run sweep_chol 110 python -m benchmarks.physics_sweep \
     --model-dir "$M/bring_ball" --num-envs 16384 --steps 50 --variants fast
@@ -75,7 +86,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, probes, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, reproduce)" >&2
   exit 2
   ;;
 esac
