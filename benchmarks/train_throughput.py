@@ -67,10 +67,19 @@ def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
 
     adapter = BraxEnv(env)
     sps = []
+    start = time.perf_counter()
 
     def progress(step, metrics):
-        if "training/sps" in metrics:
-            sps.append(float(metrics["training/sps"]))
+        # Printed as it comes, so that a run cut short by its time limit still shows how far it got
+        # (Brax's first epoch includes its compile; the figure is the fastest epoch).
+        rate = metrics.get("training/sps")
+        print(
+            f"  brax-sac: {step:,} env steps at {time.perf_counter() - start:.0f} s"
+            + (f", {float(rate):,.0f} env steps/s" if rate is not None else ""),
+            flush=True,
+        )
+        if rate is not None:
+            sps.append(float(rate))
 
     total = chunks * chunk_steps * num_envs
     brax_sac.train(
