@@ -65,6 +65,9 @@ class Args:
     check_physics: str | None = None
     """also evaluate the final networks under this physics config (e.g. bring_ball's fidelity,
     to check what `fast` trained): eval_<NAME>.json / .npz beside eval.json"""
+    plot: bool = True
+    """after training, write the thesis's figures of this run into RUN/figures (`experiments.plot`:
+    max task potential and return over training, option use over a test episode)"""
     video: bool = False
     """after training, write an option-annotated video of seed 0's first evaluation episode
     (eval_episode.mp4, or .gif without ffmpeg); MuJoCo tasks render with MUJOCO_GL=osmesa (CPU)
@@ -340,6 +343,13 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
             brief = {k: v for k, v in summary.items() if "per_seed" not in k}
             print(f"evaluation under {args.check_physics!r} physics:", json.dumps(brief))
+    if args.plot and primary:
+        from experiments.plot import main as plot_main
+
+        try:  # the run itself is saved: a failed plot says why and goes on
+            plot_main([run_dir])
+        except (Exception, SystemExit) as e:
+            print(f"warning: no figures ({type(e).__name__}: {e}); python -m experiments.plot RUN")
     if args.video and primary:
         from experiments.evaluate import write_video
 

@@ -113,6 +113,12 @@ def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=
             ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
             for s, m, d in zip(steps, mean, std, strict=True):
                 w.writerow([agent, int(s), f"{m:.6g}", f"{d:.6g}", vals.shape[0]])
+    if not any(np.isfinite(vals).any() for _, vals in data.values()):
+        # Per-episode figures exist only once an episode has ended (every episode runs its full
+        # time limit): an empty figure says so rather than looking broken.
+        ax.text(0.5, 0.5, "no training episode has ended yet", transform=ax.transAxes,
+                ha="center", va="center", color="gray")  # fmt: skip
+        print(f"{os.path.basename(path)}: no training episode has ended yet, so no curve")
     if hline is not None:
         ax.axhline(hline, color="gray", ls="--", lw=0.8, label="upper bound")
     ax.set_xlabel("env steps")

@@ -40,6 +40,12 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     run = run_main([*common, "--total-steps", "160"], monkeypatch)
     files = set(os.listdir(run))
     assert {"config.json", "metrics.jsonl", "eval.json", "eval.npz", "checkpoints", "tb"} <= files
+    figures = set(os.listdir(os.path.join(run, "figures")))  # the training command plots its run
+    assert {
+        "max_task_potential.png",
+        "episode_return.csv",
+        "option_use_options-chain.png",
+    } <= figures
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert len(rows) == 2 and rows[-1]["env_steps"] == 160
     assert len(rows[-1]["train/max_task_potential/per_seed"]) == 2
