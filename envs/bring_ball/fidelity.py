@@ -47,46 +47,82 @@ def mjx_rollout(env: BringBall, keys: jax.Array, actions: jax.Array) -> np.ndarr
 
 
 def scripted_rollout(
-    env: BringBall, keys: jax.Array, steps: int, scripted: bool = True
+    env: BringBall,
+    keys: jax.Array,
+    steps: int,
+    scripted: bool = True,
+    place_grip: float | None = None,
 ) -> dict[str, np.ndarray]:
     """From `reset(keys)`, under the scripted controller (or uniform random actions): per env
-    the max Φ_task and the most contacts within margin at once."""
+    the max Φ_task, the most contacts within margin at once, and how often the grasp gate
+    closed again after it had first opened.
+
+    With `place_grip`, once the gate has opened the gripper follows the place option's default
+    action (`make_place_default(place_grip)`: that closing command while the gate is open, 0
+    otherwise) instead of the controller's full closing, as it does under the options chain."""
+    from envs.bring_ball.options import GRIPPER_DIM, make_place_default
     from envs.bring_ball.scripted import scripted_action
+
+    place = None if place_grip is None else jax.vmap(make_place_default(place_grip))
 
     def run(keys):
         state = jax.vmap(env.reset)(keys)
+        opened = jnp.zeros((keys.shape[0],), bool)
 
-        def body(s, k):
+        def body(carry, k):
+            s, opened = carry
             if scripted:
                 a = jax.vmap(lambda st: scripted_action(env, st))(s)
             else:
                 a = jax.random.uniform(k, (keys.shape[0], 5), minval=-1.0, maxval=1.0)
+            if place is not None:
+                grip = place(s.obs, s.info["stage_values"])[:, GRIPPER_DIM]
+                a = a.at[:, GRIPPER_DIM].set(jnp.where(opened, grip, a[:, GRIPPER_DIM]))
+            was_open = s.info["stage_values"][:, 1] > 0.5
             s = jax.vmap(env.step)(s, a)
+            is_open = s.info["stage_values"][:, 1] > 0.5
             c = s.data._impl.contact
             active = (c.dist < c.includemargin).sum(-1)
-            return s, (s.metrics["task_potential"], active)
+            drop = was_open & ~is_open
+            return (s, opened | is_open), (s.metrics["task_potential"], active, drop)
 
         ks = jax.random.split(jax.random.fold_in(keys[0], 1), steps)
-        _, (phi, active) = jax.lax.scan(body, state, ks)
-        return {"max_phi": phi.max(0), "max_active_contacts": active.max(0)}
+        _, (phi, active, drop) = jax.lax.scan(body, (state, opened), ks)
+        return {
+            "max_phi": phi.max(0),
+            "max_active_contacts": active.max(0),
+            "gate_drops": drop.sum(0),
+        }
 
     return jax.tree.map(np.asarray, jax.jit(run)(keys))
 
 
-def grasp_table(physics: list[str], num_envs: int, steps: int, seed: int, model_dir) -> None:
-    """Print the scripted controller's success rate and peak contact count per config."""
+def grasp_table(
+    physics: list[str],
+    num_envs: int,
+    steps: int,
+    seed: int,
+    model_dir,
+    place_grips: tuple[float | None, ...] = (None,),
+) -> None:
+    """Print the scripted controller's success rate, grasp-gate drops and peak contact count
+    per config (and per place-option gripper command, see `scripted_rollout`)."""
     keys = jax.random.split(jax.random.PRNGKey(seed), num_envs)
     for name in physics:
         env = BringBall(physics=name, model_dir=model_dir, ball_speed=0.0)
-        out = scripted_rollout(env, keys, steps)
         rand = scripted_rollout(env, keys, steps, scripted=False)
-        ok = int((out["max_phi"] > 100.0).sum())
-        print(
-            f"{name:<24} scripted success {ok}/{num_envs}; peak contacts within margin: "
-            f"scripted {out['max_active_contacts'].max()}, "
-            f"random actions {rand['max_active_contacts'].max()}",
-            flush=True,
-        )
+        for grip in place_grips:
+            out = scripted_rollout(env, keys, steps, place_grip=grip)
+            ok = int((out["max_phi"] > 100.0).sum())
+            drops = out["gate_drops"]
+            carry = "full closing" if grip is None else f"place default {grip:g}"
+            print(
+                f"{name:<24} carry grip {carry:<18} scripted success {ok}/{num_envs}; gate "
+                f"drops {int(drops.sum())} in {int((drops > 0).sum())} envs; peak contacts "
+                f"within margin: scripted {out['max_active_contacts'].max()}, "
+                f"random actions {rand['max_active_contacts'].max()}",
+                flush=True,
+            )
 
 
 def cpu_rollout(m: mujoco.MjModel, data0: dict[str, np.ndarray], actions: np.ndarray):
@@ -135,9 +171,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--grasp-steps", type=int, default=450)
     parser.add_argument("--physics", nargs="+", default=["fidelity", "fast"], help="for --grasp")
     parser.add_argument("--compare", default="fast", help="the config compared with fidelity")
+    parser.add_argument(
+        "--place-grip",
+        type=float,
+        nargs="+",
+        default=None,
+        help="for --grasp: also carry with the place option's default gripper command(s)",
+    )
     args = parser.parse_args(argv)
     if args.grasp:
-        grasp_table(args.physics, args.grasp, args.grasp_steps, args.seed, args.model_dir)
+        grips = (None, *(args.place_grip or ()))
+        grasp_table(args.physics, args.grasp, args.grasp_steps, args.seed, args.model_dir, grips)
         return
 
     kw = dict(model_dir=args.model_dir, ball_speed=args.ball_speed)
