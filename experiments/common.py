@@ -358,7 +358,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             print(f"video: {path}")
         except Exception as e:
             print(f"warning: no video ({type(e).__name__}: {e}); set MUJOCO_GL=egl or osmesa")
-    if args.video:  # the other processes wait for process 0's render, not in JAX's shutdown
+    if args.plot or args.video:  # the others wait for process 0's figures, not in JAX's shutdown
         _agreed(0)
     return run_dir
 
