@@ -44,7 +44,7 @@ peer)
   # Ours (the options chain) and Brax's SAC on the same env and settings, in one process: Brax's
   # compiles three programs (prefill, training epoch, evaluation) and did not finish 819,200 env
   # steps with its three evaluations within 215 s on one H100, so this group has a slot of its own
-  # (ours' SAC agent is left out to fit it: AGENTS="options-chain sac brax-sac" adds it).
+  # (our SAC agent is left out to fit it: AGENTS="options-chain sac brax-sac" adds it).
   run peer 560 python -m benchmarks.train_throughput --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 2 \
     --agents ${AGENTS:-options-chain brax-sac}
