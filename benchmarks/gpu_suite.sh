@@ -5,6 +5,7 @@
 #   bash benchmarks/gpu_suite.sh peer   LOGDIR   # ours and Brax's SAC, side by side
 #   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
+#   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
@@ -14,7 +15,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes or reproduce}
+group=${1:?goals, peer, scale, probes, linesearch or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -71,6 +72,16 @@ probes)
   run fidelity 90 python -m benchmarks.env_throughput --model-dir "$M/bring_ball" \
     --configs fidelity --num-envs 4096 --steps 20 --dm-control-steps 0
   ;;
+linesearch)
+  # MJX's line search as a loop that stops when the batch has converged against MJX's scan
+  # (envs/mjx_linesearch.py): `fidelity` and the door's `thesis` loop, the `fast` configs scan.
+  run ls_bring_ball 250 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 4096 --steps 20 --variants fidelity fidelity+scan-ls
+  run ls_fast 150 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 50 --variants fast fast+while-ls
+  run ls_door 150 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 8192 --steps 20 --variants fast fast+while-ls
+  ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
@@ -87,7 +98,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, linesearch, reproduce)" >&2
   exit 2
   ;;
 esac

@@ -15,6 +15,9 @@ ratios between them are like for like. The variants:
   earlier rows named `fast` and `fast+dt5` in results.jsonl ran 10/10, and `fast+it5/5` is the
   `fast` of now).
 - `dt5`: a 0.005 s timestep, 2 physics steps per 0.01 s control step (`fast`: 0.0025 s, 4).
+- `while-ls` / `scan-ls`: MJX's line search as a loop that stops when the batch has converged,
+  or as MJX's fixed-length scan (envs/mjx_linesearch.py; the same values). `fast` and the
+  door's `fast` scan (5 iterations), `fidelity` and the door's `thesis` loop (50).
 
 The door's `fast` keeps 12 contacts and 5/5 iterations at 0.005 s x 10 (the thesis's 10
 controller outputs per action, so the timestep is not swept); until 2026-12-15 it ran 10/10, so
@@ -51,8 +54,10 @@ BRING_BALL_VARIANTS = {
     "fast+cap8": {"max_contact_points": 8},
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # `fast` before 2026-12-15
     "fast+dt5": {"timestep": 0.005},
+    "fast+while-ls": {"linesearch": "while"},
     "fidelity": {},
     "fidelity+cap24": {"max_contact_points": 24},
+    "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
 }
 
 DOOR_VARIANTS = {
@@ -60,7 +65,9 @@ DOOR_VARIANTS = {
     "fast+elliptic": {"cone": "elliptic"},
     "fast+cap8": {"max_contact_points": 8},
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # door `fast` before 2026-12-15
+    "fast+while-ls": {"linesearch": "while"},
     "thesis": {},
+    "thesis+scan-ls": {"linesearch": "scan"},
 }
 
 VARIANTS = {"bring_ball": BRING_BALL_VARIANTS, "door": DOOR_VARIANTS}

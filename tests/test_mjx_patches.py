@@ -1,11 +1,13 @@
 """envs/small_linalg.py's unrolled factor and solves equal LAPACK's, and MJX's physics step comes
-out the same with and without envs/mjx_small_cholesky.py (bring_ball's `fast` model, in contact)."""
+out the same with and without envs/mjx_small_cholesky.py and envs/mjx_linesearch.py (bring_ball's
+`fast` model, in contact)."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from mujoco import mjx
 
 from envs import mjx_small_cholesky as small
@@ -48,3 +50,42 @@ def test_physics_step_is_unchanged():
         )
     assert int(original._impl.efc_J.any(-1).sum()) > 0  # the solver had constraint rows
     assert float(jnp.abs(original.qacc).max()) > 0
+
+
+def test_early_exit_linesearch_is_the_scan_without_its_no_ops():
+    """envs/mjx_linesearch.py: under vmap, the while loop gives MJX's scan's values bit for bit,
+    both for a toy loop (stopping early, at once, and at max_iter) and for the physics step."""
+    from mujoco.mjx._src import solver
+
+    from envs import mjx_linesearch
+
+    assert mjx_linesearch.install()
+    cond = lambda c: c[0] < c[1]  # noqa: E731
+    body = lambda c: (c[0] + 1.5, c[1], c[2] + 1)  # noqa: E731 (c[2] counts the bodies run)
+    init = (jnp.zeros(4), jnp.array([0.0, 2.0, 7.0, 100.0]), jnp.zeros(4, jnp.int32))
+
+    def looped(mode):
+        with mjx_linesearch.mode(mode):
+            return jax.jit(jax.vmap(lambda c: solver._while_loop_scan(cond, body, c, 10)))(init)
+
+    scan, loop = looped("scan"), looped("while")
+    np.testing.assert_array_equal(loop[2], [0, 2, 5, 10])
+    for a, b in zip(scan, loop, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+    env = BringBall(physics="fast")
+    m = env.mjx_model
+    start = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 8)).data
+    start = start.replace(ctrl=-jnp.ones_like(start.ctrl))
+
+    def stepped(mode):
+        with mjx_linesearch.mode(mode):
+            return jax.jit(jax.vmap(lambda d: mjx.step(m, mjx.step(m, d))))(start)
+
+    scan, loop = stepped("scan"), stepped("while")
+    for field in ("qacc", "qvel", "qpos"):
+        np.testing.assert_array_equal(getattr(loop, field), getattr(scan, field))
+    assert int(scan._impl.efc_J.any(-1).sum()) > 0  # the solver had constraint rows
+    with pytest.raises(ValueError, match="line-search mode"):
+        with mjx_linesearch.mode("bisect"):
+            pass

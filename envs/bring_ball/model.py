@@ -17,6 +17,8 @@ Two physics configs (`PHYSICS`), picked by name:
   contact pair of the XML. MJX passes the solver only the 24 nearest of the 173 candidate
   contacts (`max_contact_points`, see `fast`): the same physics while no more than 24 touch at
   once (scripted grasps reach 7, random actions 4; the MJX-vs-CPU-MuJoCo test checks it).
+  MJX's line search stops when the batch has converged instead of running all 50 iterations
+  (`linesearch="while"`, envs/mjx_linesearch.py: the same values, 1.6x on the CPU).
 - `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 5 solver / 5 line-search
   iterations, and contacts pruned by contype/conaffinity to the ones the task needs: ball vs
   every arm geom and vs floor/walls; the links that can reach the floor or walls (lower arm,
@@ -48,6 +50,7 @@ import xml.etree.ElementTree as ET
 import mujoco
 import numpy as np
 
+from envs.mjx_linesearch import MODES as LINESEARCH_MODES
 from envs.solver_options import CONES, set_options
 
 CONTROL_TIMESTEP = 0.01  # seconds, dm_control's _CONTROL_TIMESTEP
@@ -86,16 +89,19 @@ class PhysicsConfig:
     prune_contacts: bool = False
     cone: str | None = None  # "pyramidal" or "elliptic"
     max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
+    linesearch: str = "scan"  # MJX's line-search loop, "scan" or "while" (envs/mjx_linesearch.py)
 
     def __post_init__(self):
         if self.cone is not None and self.cone not in CONES:
             raise ValueError(f"physics {self.name!r}: cone must be pyramidal or elliptic")
+        if self.linesearch not in LINESEARCH_MODES:
+            raise ValueError(f"physics {self.name!r}: linesearch must be one of {LINESEARCH_MODES}")
         if self.max_contact_points is not None and self.max_contact_points < 1:
             raise ValueError(f"physics {self.name!r}: max_contact_points must be >= 1")
 
 
 PHYSICS: dict[str, PhysicsConfig] = {
-    "fidelity": PhysicsConfig("fidelity", max_contact_points=24),
+    "fidelity": PhysicsConfig("fidelity", max_contact_points=24, linesearch="while"),
     "fast": PhysicsConfig(
         "fast",
         timestep=0.0025,

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from envs import mjx_small_cholesky, mjx_tree_barrier
+from envs import mjx_linesearch, mjx_small_cholesky, mjx_tree_barrier
 from envs.base import Env, State, replace_config
 from envs.door import options as options_lib
 from envs.door import osc
@@ -56,6 +56,7 @@ class Door(Env):
         mjx_small_cholesky.install()  # see envs/mjx_small_cholesky.py
         cfg = replace_config(config or DoorConfig(), overrides, "Door")
         self.n_substeps = physics_config(cfg.physics).substeps
+        self._linesearch = physics_config(cfg.physics).linesearch
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")
         self.config = cfg
@@ -137,7 +138,8 @@ class Door(Env):
             d = mjx.solve(m, d)
             return mjx.euler(m, d)
 
-        d = jax.lax.fori_loop(0, self.n_substeps, substep, d)
+        with mjx_linesearch.mode(self._linesearch):
+            d = jax.lax.fori_loop(0, self.n_substeps, substep, d)
         return mjx.kinematics(m, d)
 
     def model_for(self, d: mjx.Data) -> mjx.Model:

@@ -40,6 +40,7 @@ import shutil
 import mujoco
 import numpy as np
 
+from envs.mjx_linesearch import MODES as LINESEARCH_MODES
 from envs.solver_options import set_options
 
 ROBOT, GRIPPER, DOOR = "robot0_", "robot0_gripper0_", "door_"
@@ -78,18 +79,24 @@ class DoorPhysics:
     ls_iterations: int | None = None
     cone: str | None = None  # "pyramidal" or "elliptic" (robosuite's)
     max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
+    linesearch: str = "scan"  # MJX's line-search loop, "scan" or "while" (envs/mjx_linesearch.py)
+
+    def __post_init__(self):
+        if self.linesearch not in LINESEARCH_MODES:
+            raise ValueError(f"door physics: linesearch must be one of {LINESEARCH_MODES}")
 
 
 PHYSICS = {
     # "thesis": the thesis's 10 controller outputs per action at robosuite's 20 Hz control, with
-    # robosuite's solver options (Newton, elliptic cones, 100 / 50 iterations, impratio 20).
-    "thesis": DoorPhysics(0.005, 10),
+    # robosuite's solver options (Newton, elliptic cones, 100 / 50 iterations, impratio 20);
+    # MJX's line search stops when the batch has converged (envs/mjx_linesearch.py).
+    "thesis": DoorPhysics(0.005, 10, linesearch="while"),
     # "fast": the same rate, tuned for MJX: pyramidal cones, 5 / 5 iterations (10 / 10 until
     # 2026-12-15: 1.21x on one H100), and the solver sees only the 12 nearest contacts of the 26
     # pairs (docs/door.md measures the difference).
     "fast": DoorPhysics(0.005, 10, 5, 5, "pyramidal", 12),
     # "robosuite": robosuite's own 0.002 s x 25.
-    "robosuite": DoorPhysics(0.002, 25),
+    "robosuite": DoorPhysics(0.002, 25, linesearch="while"),
 }
 
 MODEL_FILE = "door.xml"

@@ -1,0 +1,74 @@
+"""Let MJX's line search stop once every env of the batch has converged, not after all iterations.
+
+MJX runs the Newton solver's line search (`solver._linesearch`) as `_while_loop_scan`: a `scan`
+of `ls_iterations` steps whose body is a `lax.cond` on "not yet converged". The scan keeps it
+reverse-mode differentiable. Under `vmap`, though, the predicate is batched, so the `cond` turns
+into a `select` that evaluates the body every time: each Newton iteration pays all
+`ls_iterations` line-search steps, whatever the envs needed. With dm_control's and robosuite's
+50 line-search iterations that is most of the step: MJX needs about 5 on average in float32
+(bring_ball `fidelity`, random actions, 16 envs: mean 5.5, but about 1 in 5 searches bisect to
+float32's resolution, 24-25 steps, and a few reach 30).
+
+`mode("while")`, active while a physics step is traced, makes that loop a `lax.while_loop` on
+the same predicate: under `vmap` it runs until the slowest env of the batch has converged (its
+converged envs repeat a step whose result is discarded, as the scan's no-op branch would keep
+it). The same values, bit for bit; no reverse-mode gradient through the solver (nothing here
+differentiates the physics). On the 2-core CPU, bring_ball `fidelity` at 64 envs ran 1.6x the
+env steps/s (153-162 against 95-102, alternating in one process). A GPU pays a host round trip
+per loop iteration for the predicate, so each physics config names its mode (`linesearch`),
+and `benchmarks/physics_sweep.py` times both (`+while-ls`, `+scan-ls`).
+
+`install()` wraps `_while_loop_scan` once; the env constructors call it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import warnings
+
+import jax
+
+MODES = ("scan", "while")
+_state = {"mode": "scan"}
+
+
+def install() -> bool:
+    """Route MJX's line-search loop through `mode`'s choice; returns whether that is possible."""
+    from mujoco.mjx._src import solver
+
+    if getattr(solver, "_seqsoac_linesearch", False):
+        return True
+    original = getattr(solver, "_while_loop_scan", None)
+    if original is None:
+        warnings.warn("mjx's solver._while_loop_scan not found: line search as MJX's", stacklevel=2)
+        return False
+
+    def loop(cond_fun, body_fun, init_val, max_iter):
+        if _state["mode"] == "scan":
+            return original(cond_fun, body_fun, init_val, max_iter)
+        # At most max_iter bodies while cond_fun holds: what the scan computes, without its no-ops.
+        out, _ = jax.lax.while_loop(
+            lambda c: (c[1] < max_iter) & cond_fun(c[0]),
+            lambda c: (body_fun(c[0]), c[1] + 1),
+            (init_val, 0),
+        )
+        return out
+
+    solver._while_loop_scan = loop
+    solver._seqsoac_linesearch = True
+    return True
+
+
+@contextlib.contextmanager
+def mode(name: str):
+    """Trace the MJX solver calls made inside the block with the line search as `name`."""
+    if name not in MODES:
+        raise ValueError(f"unknown line-search mode {name!r}; valid: {MODES}")
+    if not install():
+        yield
+        return
+    before, _state["mode"] = _state["mode"], name
+    try:
+        yield
+    finally:
+        _state["mode"] = before
