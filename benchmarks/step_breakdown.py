@@ -24,6 +24,7 @@ from mujoco.mjx._src import collision_driver, constraint, forward, smooth, solve
 import envs
 from benchmarks.env_throughput import random_rollout
 from benchmarks.record import device_name
+from envs import mjx_linesearch
 from envs.wrappers import BatchedEnv
 
 STAGES = (
@@ -86,6 +87,11 @@ def main():
     a = p.parse_args()
 
     env = envs.make_simulated(a.env, a.physics, a.models)
+    with mjx_linesearch.mode(env.linesearch):  # the stages traced as the env's step traces them
+        _breakdown(env, a)
+
+
+def _breakdown(env, a) -> None:
     benv = BatchedEnv(env, a.num_envs)
     m = env.mjx_model
 
@@ -93,7 +99,7 @@ def main():
     rollout = jax.jit(lambda s, k: random_rollout(benv, s, k, a.warm_steps))
     state = jax.block_until_ready(rollout(start, jax.random.PRNGKey(1)))
     d = state.data
-    print(f"device: {device_name()}; {a.env} {a.physics}, {a.num_envs} envs")
+    print(f"device: {device_name()}; {a.env} {a.physics}, {a.num_envs} envs, {env.linesearch} ls")
     print(f"nefc {d._impl.efc_J.shape[-2]}, ncon {d._impl.contact.dist.shape[-1]}")
     print(f"{'stage':>18} {'ms':>9} {'share':>7}")
     rows, total = [], 0.0

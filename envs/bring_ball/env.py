@@ -53,7 +53,7 @@ class BringBall(Env):
         mjx_tree_barrier.install()  # see envs/mjx_tree_barrier.py
         mjx_small_cholesky.install()  # see envs/mjx_small_cholesky.py
         cfg = replace_config(config or default_config(), overrides, "BringBall")
-        self._linesearch = physics_config(cfg.physics).linesearch  # ValueError if unknown
+        self.linesearch = physics_config(cfg.physics).linesearch  # ValueError if unknown
         if cfg.episode_length <= 0 or cfg.num_reset_candidates <= 0:
             raise ValueError(f"episode_length and num_reset_candidates must be positive: {cfg}")
         self.config = cfg
@@ -105,7 +105,7 @@ class BringBall(Env):
         ctrl = jnp.clip(action, -1.0, 1.0).astype(state.data.ctrl.dtype)
         data = state.data.replace(ctrl=ctrl)
         quiet = lambda _, d: mjx.step(self._mjx_model_no_sensors, d)  # noqa: E731
-        with mjx_linesearch.mode(self._linesearch):
+        with mjx_linesearch.mode(self.linesearch):
             data = jax.lax.fori_loop(0, self.n_substeps - 1, quiet, data)
             data = mjx.step(self.mjx_model, data)
         data = mjx.kinematics(self.mjx_model, data)

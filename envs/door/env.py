@@ -56,7 +56,7 @@ class Door(Env):
         mjx_small_cholesky.install()  # see envs/mjx_small_cholesky.py
         cfg = replace_config(config or DoorConfig(), overrides, "Door")
         self.n_substeps = physics_config(cfg.physics).substeps
-        self._linesearch = physics_config(cfg.physics).linesearch
+        self.linesearch = physics_config(cfg.physics).linesearch
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")
         self.config = cfg
@@ -138,7 +138,7 @@ class Door(Env):
             d = mjx.solve(m, d)
             return mjx.euler(m, d)
 
-        with mjx_linesearch.mode(self._linesearch):
+        with mjx_linesearch.mode(self.linesearch):
             d = jax.lax.fori_loop(0, self.n_substeps, substep, d)
         return mjx.kinematics(m, d)
 
