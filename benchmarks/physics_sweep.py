@@ -15,6 +15,8 @@ ratios between them are like for like. The variants:
   earlier rows named `fast` and `fast+dt5` in results.jsonl ran 10/10, and `fast+it5/5` is the
   `fast` of now).
 - `dt5`: a 0.005 s timestep, 2 physics steps per 0.01 s control step (`fast`: 0.0025 s, 4).
+- `arm-walls`: the arm links' pairs with the walls kept (`fast` prunes those that
+  `envs.bring_ball.model.arm_reach` proves cannot touch; the same physics).
 - `while-ls` / `scan-ls`: MJX's line search as a loop that stops when the batch has converged,
   or as MJX's fixed-length scan (envs/mjx_linesearch.py; the same values). `fast` and the
   door's `fast` scan (5 iterations), `fidelity` and the door's `thesis` loop (50).
@@ -55,6 +57,7 @@ BRING_BALL_VARIANTS = {
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # `fast` before 2026-12-15
     "fast+dt5": {"timestep": 0.005},
     "fast+while-ls": {"linesearch": "while"},
+    "fast+arm-walls": {"prune_by_reach": False},  # `fast` before 2026-12-15 (afternoon)
     "fidelity": {},
     "fidelity+cap24": {"max_contact_points": 24},
     "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)

@@ -133,14 +133,46 @@ def test_fast_physics_prunes_contacts_but_keeps_the_task_ones(fast, fidelity):
         return {frozenset((m.geom(a).name, m.geom(b).name)) for a, b, _ in geom_pairs(m)}
 
     p_fast, p_fid = pairs(fast.mj_model), pairs(fidelity.mj_model)
-    assert len(p_fast) == 57 and len(p_fid) == 133 and p_fast < p_fid
+    assert len(p_fast) == 41 and len(p_fid) == 133 and p_fast < p_fid
     kept = [("ball", "floor"), ("ball", "wall1"), ("ball", "fingertip1"), ("ball", "palm1")]
-    kept += [("thumbtip2", "fingertip2"), ("fingertip2", "floor"), ("lower_arm", "wall2")]
+    kept += [("thumbtip2", "fingertip2"), ("fingertip2", "floor"), ("fingertip1", "wall2")]
+    kept += [("lower_arm", "floor"), ("thumbtip1", "wall1")]
     for a, b in kept:
         assert frozenset((a, b)) in p_fast, (a, b)
     assert not any("background" in p for p in p_fast)
+    for g in ("lower_arm", "palm2", "thumb2", "finger1"):  # cannot reach a wall (arm_reach)
+        assert frozenset((g, "wall1")) not in p_fast and frozenset((g, "wall2")) not in p_fast
     assert fast.n_substeps * fast.mj_model.opt.timestep == pytest.approx(0.01)
     assert fast.mj_model.opt.iterations < fidelity.mj_model.opt.iterations
+
+
+def test_arm_reach_bounds_every_configuration(fidelity):
+    """`model.arm_reach` bounds each arm geom's distance from the root joint over random joint
+    configurations (what makes pruning the arm-wall pairs exact), and it is not loose by more
+    than a few centimetres on a straight arm."""
+    m = fidelity.mj_model
+    d = mujoco.MjData(m)
+    root = m.body_pos[m.body("upper_arm").id]
+    arm = [m.geom(n).id for n in model._REACHING_GEOMS + model._THUMBTIPS + model._HIGH_GEOMS]
+    bound = {g: model.arm_reach(m, g) for g in arm}
+    rng = np.random.default_rng(0)
+    joints = [m.joint(n) for n in model.ARM_JOINTS + model.GRIPPER_JOINTS]
+    reached = dict.fromkeys(arm, 0.0)
+    for i in range(400):
+        for j in joints:
+            lo, hi = j.range if m.jnt_limited[j.id] else (-np.pi, np.pi)
+            d.qpos[m.jnt_qposadr[j.id]] = 0.0 if i == 0 else rng.uniform(lo, hi)
+        mujoco.mj_kinematics(m, d)
+        for g in arm:
+            half = m.geom_size[g][1] if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+            far = max(np.linalg.norm(d.geom_xpos[g] + s * half * axis - root) for s in (-1, 1))
+            reached[g] = max(reached[g], far + m.geom_size[g][0])
+    for g in arm:
+        assert reached[g] <= bound[g] + 1e-9, (m.geom(g).name, reached[g], bound[g])
+        assert bound[g] - reached[g] < 0.03, (m.geom(g).name, reached[g], bound[g])
+    assert model.plane_distance(m, "wall1") == pytest.approx(0.8 / np.sqrt(2))
+    assert model.plane_distance(m, "floor") == pytest.approx(0.4)
 
 
 def test_export_loads_without_dm_control(tmp_path, monkeypatch):

@@ -23,8 +23,11 @@ Two physics configs (`PHYSICS`), picked by name:
   iterations, and contacts pruned by contype/conaffinity to the ones the task needs: ball vs
   every arm geom and vs floor/walls; the links that can reach the floor or walls (lower arm,
   hand, fingers) vs floor/walls; thumbtip vs fingertip (a gripper closing on nothing stops
-  there). Dropped: the background plane (nothing reaches it) and the arm's self-collisions
-  (only a folded-over arm meets itself). 57 pairs instead of 133. Not 0.005 s × 2: MuJoCo
+  there). Dropped: the background plane (nothing reaches it), the arm's self-collisions
+  (only a folded-over arm meets itself), and every arm link but the finger- and thumbtips vs
+  the walls: `arm_reach` bounds how far each link can get from the root joint, and only the tips
+  reach the walls' 0.566 m (exact; the lower arm to the palms and fingers fall 13-102 mm short).
+  41 pairs instead of 133. Not 0.005 s × 2: MuJoCo
   raises a solref time constant below 2·timestep to 2·timestep, so the XML's 0.005 s contacts,
   joint limits and finger coupling would turn twice as soft (the open gripper then overshoots
   its joint limit by 0.26 rad instead of 0.07). 5/5 iterations instead of 10/10: the same
@@ -32,7 +35,7 @@ Two physics configs (`PHYSICS`), picked by name:
   env steps/s on the CPU; 4/8 made CPU MuJoCo's scripted grasps fail more often
   (docs/bring_ball.md). Pyramidal friction cones (MuJoCo's default; dm_control picks
   elliptic), and MJX's `max_contact_points` cap of 16: every pair is still tested, but only the
-  16 nearest of the 81 candidate contacts enter the solver (nefc 72 instead of 251). Exact as
+  16 nearest of the 49 candidate contacts enter the solver (nefc 72 instead of 251). Exact as
   long as no more than 16 contacts are within margin at once; scripted grasps and random
   flailing reach 8 (`python -m envs.bring_ball.fidelity --grasp N`). On the CPU the two cut the
   physics step's time 6× (benchmarks/physics_sweep.py measures it per variant). The measured
@@ -65,10 +68,11 @@ _ARM_MOTORS = ("root", "shoulder", "elbow", "wrist")
 TOUCH_SENSORS = ("palm_touch", "finger_touch", "thumb_touch", "fingertip_touch", "thumbtip_touch")
 
 # Contact pruning of the `fast` config: geoms collide iff (ct1 & ca2) | (ct2 & ca1).
-_ENV, _BALL, _REACH, _HIGH, _THUMBTIP = 1, 2, 4, 8, 16
-_ENV_GEOMS = ("floor", "wall1", "wall2")
-# Links that can reach the floor or the walls (the root is at z = 0.4, 0.566 m from each wall;
-# upper + middle arm with radius reach 0.347 m, so they touch neither; the lower arm can).
+_FLOOR, _BALL, _REACH, _HIGH, _THUMBTIP, _WALL = 1, 2, 4, 8, 16, 32
+_FLOOR_GEOMS, _WALL_GEOMS = ("floor",), ("wall1", "wall2")
+# Links that can reach the floor (the root is at z = 0.4; upper + middle arm with radius reach
+# 0.347 m, so they cannot); which of them can also reach a wall (0.566 m from the root) is
+# `arm_reach`'s bound: only the finger- and thumbtips.
 _REACHING_GEOMS = (
     "lower_arm", "hand", "palm1", "palm2", "thumb1", "thumb2", "finger1", "finger2",
     "fingertip1", "fingertip2",
@@ -76,6 +80,7 @@ _REACHING_GEOMS = (
 _THUMBTIPS = ("thumbtip1", "thumbtip2")  # also touch the fingertips (closing on nothing)
 _FINGERTIPS = ("fingertip1", "fingertip2")
 _HIGH_GEOMS = ("upper_arm", "middle_arm")  # can only meet a ball in the air
+_ARM_ROOT_BODY = "upper_arm"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +95,8 @@ class PhysicsConfig:
     cone: str | None = None  # "pyramidal" or "elliptic"
     max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
     linesearch: str = "scan"  # MJX's line-search loop, "scan" or "while" (envs/mjx_linesearch.py)
+    # With prune_contacts: arm links vs a wall only if `arm_reach` says they can meet it.
+    prune_by_reach: bool = True
 
     def __post_init__(self):
         if self.cone is not None and self.cone not in CONES:
@@ -165,22 +172,58 @@ def export_model(folder: str | pathlib.Path) -> pathlib.Path:
     return folder / XML_NAME
 
 
-def _prune_contacts(m: mujoco.MjModel) -> None:
+def arm_reach(m: mujoco.MjModel, geom: int) -> float:
+    """An upper bound on the distance from the arm's root joint to any point of an arm geom, in
+    every configuration: the triangle inequality over the body offsets of its chain, plus the
+    geom's farthest end and its radius and margin. A plane farther from the root than this can
+    never touch the geom (exact pruning)."""
+    root, body = m.body(_ARM_ROOT_BODY).id, int(m.geom_bodyid[geom])
+    chain = 0.0
+    while body != root:
+        if body == 0:
+            raise ValueError(f"geom {m.geom(geom).name!r} is not on the arm")
+        chain += float(np.linalg.norm(m.body_pos[body]))
+        body = int(m.body_parentid[body])
+    half = m.geom_size[geom][1] if m.geom_type[geom] == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0
+    axis = np.zeros(9)
+    mujoco.mju_quat2Mat(axis, m.geom_quat[geom])
+    ends = [m.geom_pos[geom] + sign * half * axis.reshape(3, 3)[:, 2] for sign in (-1.0, 1.0)]
+    extent = max(float(np.linalg.norm(e)) for e in ends)
+    return chain + extent + float(m.geom_size[geom][0]) + float(m.geom_margin[geom])
+
+
+def plane_distance(m: mujoco.MjModel, plane: str) -> float:
+    """Signed distance of the arm's root joint from a plane geom (planes are infinite in MuJoCo)."""
+    g = m.geom(plane).id
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+    normal = rot.reshape(3, 3)[:, 2]
+    root = m.body_pos[m.body(_ARM_ROOT_BODY).id]  # a child of the world body
+    return float(normal @ (root - m.geom_pos[g]))
+
+
+def _prune_contacts(m: mujoco.MjModel, by_reach: bool = True) -> None:
     """Keep only the contacts the task needs (see the module docstring)."""
     m.geom_contype[:] = 0
     m.geom_conaffinity[:] = 0
+    wall = min(plane_distance(m, w) for w in _WALL_GEOMS)
 
     def put(names, contype, conaffinity):
         for n in names:
             g = m.geom(n).id
-            m.geom_contype[g], m.geom_conaffinity[g] = contype, conaffinity
+            reaches = conaffinity & _FLOOR and (not by_reach or arm_reach(m, g) >= wall)
+            m.geom_contype[g], m.geom_conaffinity[g] = contype, conaffinity | (_WALL * reaches)
 
-    put(_ENV_GEOMS, _ENV, 0)
-    put(_REACHING_GEOMS, _REACH, _ENV)
-    put(_THUMBTIPS, _THUMBTIP, _ENV)
-    put(_FINGERTIPS, _REACH, _ENV | _THUMBTIP)
+    for n in _FLOOR_GEOMS + _WALL_GEOMS:
+        g = m.geom(n).id
+        m.geom_contype[g] = _FLOOR if n in _FLOOR_GEOMS else _WALL
+    put(_REACHING_GEOMS, _REACH, _FLOOR)
+    put(_THUMBTIPS, _THUMBTIP, _FLOOR)
+    put(_FINGERTIPS, _REACH, _FLOOR | _THUMBTIP)
     put(_HIGH_GEOMS, _HIGH, 0)
-    put(("ball",), _BALL, _ENV | _REACH | _HIGH | _THUMBTIP)
+    ball = m.geom("ball").id
+    m.geom_contype[ball] = _BALL
+    m.geom_conaffinity[ball] = _FLOOR | _WALL | _REACH | _HIGH | _THUMBTIP
 
 
 def load_model(
@@ -205,7 +248,7 @@ def load_model(
     m = mujoco.MjModel.from_xml_string(xml, assets)
     set_options(m, cfg.timestep, cfg.iterations, cfg.ls_iterations, cfg.cone)
     if cfg.prune_contacts:
-        _prune_contacts(m)
+        _prune_contacts(m, cfg.prune_by_reach)
     n_substeps(m)  # validates the timestep
     return m
 
