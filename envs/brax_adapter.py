@@ -12,6 +12,10 @@ Brax's AutoResetWrapper resets by copying the *first* state of the batch's episo
 finished episode's values. `step` therefore recomputes the stage values of s from the
 `pipeline_state` it is given, which keeps the reward right after such a reset. (That wrapper
 also reuses one initial state per env, the pitfall DESIGN.md warns of; our BatchedEnv does not.)
+
+Brax's APG differentiates through `step`: bring_ball's `fidelity` and the door's `thesis` and
+`robosuite` physics run MJX's line search as a `while_loop` (envs/mjx_linesearch.py), which has
+no reverse-mode derivative; the `fast` configs keep MJX's differentiable scan.
 """
 
 from __future__ import annotations

@@ -18,7 +18,11 @@ env steps/s (153-162 against 95-102, alternating in one process). A GPU pays a h
 per loop iteration for the predicate, so each physics config names its mode (`linesearch`),
 and `benchmarks/physics_sweep.py` times both (`+while-ls`, `+scan-ls`).
 
-`install()` wraps `_while_loop_scan` once; the env constructors call it.
+`mode()` installs the wrapper of `_while_loop_scan` on first use. The mode is read when MJX's
+solver is traced, and is no part of any jit cache key: set it inside the function that is
+traced (as the envs' steps do), never around a call of an already jitted one. A `while_loop`
+has no reverse-mode derivative: a trainer that differentiates through the physics (Brax's APG,
+say) needs a `scan` config.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ envs; everything else runs on CPU MuJoCo, dm_control, or `jax.eval_shape`.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import types
 
@@ -140,16 +141,23 @@ def test_fast_physics_prunes_contacts_but_keeps_the_task_ones(fast, fidelity):
     for a, b in kept:
         assert frozenset((a, b)) in p_fast, (a, b)
     assert not any("background" in p for p in p_fast)
-    for g in ("lower_arm", "palm2", "thumb2", "finger1"):  # cannot reach a wall (arm_reach)
-        assert frozenset((g, "wall1")) not in p_fast and frozenset((g, "wall2")) not in p_fast
+    # What arm_reach prunes, exactly: the links but the finger- and thumbtips vs the walls.
+    unpruned = dataclasses.replace(
+        model.PHYSICS["fast"], name="fast+arm-walls-test", prune_by_reach=False
+    )
+    model.register_physics(unpruned)
+    p_unpruned = pairs(model.load_model(unpruned.name))
+    links = ("lower_arm", "hand", "palm1", "palm2", "thumb1", "thumb2", "finger1", "finger2")
+    assert p_unpruned - p_fast == {frozenset((g, w)) for g in links for w in ("wall1", "wall2")}
+    assert p_fast < p_unpruned
     assert fast.n_substeps * fast.mj_model.opt.timestep == pytest.approx(0.01)
     assert fast.mj_model.opt.iterations < fidelity.mj_model.opt.iterations
 
 
 def test_arm_reach_bounds_every_configuration(fidelity):
     """`model.arm_reach` bounds each arm geom's distance from the root joint over random joint
-    configurations (what makes pruning the arm-wall pairs exact), and it is not loose by more
-    than a few centimetres on a straight arm."""
+    configurations and is not loose by more than a few centimetres; the links it prunes from the
+    walls stay clear of them (MuJoCo's own geom distance), so the pruning is exact."""
     m = fidelity.mj_model
     d = mujoco.MjData(m)
     root = m.body_pos[m.body("upper_arm").id]
@@ -158,6 +166,9 @@ def test_arm_reach_bounds_every_configuration(fidelity):
     rng = np.random.default_rng(0)
     joints = [m.joint(n) for n in model.ARM_JOINTS + model.GRIPPER_JOINTS]
     reached = dict.fromkeys(arm, 0.0)
+    walls = [m.geom(w).id for w in ("wall1", "wall2")]
+    wall_distance = model.plane_distance(m, "wall1")
+    nearest = {}
     for i in range(400):
         for j in joints:
             lo, hi = j.range if m.jnt_limited[j.id] else (-np.pi, np.pi)
@@ -168,6 +179,11 @@ def test_arm_reach_bounds_every_configuration(fidelity):
             axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
             far = max(np.linalg.norm(d.geom_xpos[g] + s * half * axis - root) for s in (-1, 1))
             reached[g] = max(reached[g], far + m.geom_size[g][0])
+            for wall in walls if bound[g] < wall_distance else ():  # a pruned pair
+                gap = mujoco.mj_geomDistance(m, d, g, wall, 1.0, None)
+                nearest[g] = min(nearest.get(g, 1.0), gap)
+    assert len(nearest) == 10  # every link but the tips never comes within margin of a wall
+    assert all(gap > m.geom_margin[g] for g, gap in nearest.items()), nearest
     for g in arm:
         assert reached[g] <= bound[g] + 1e-9, (m.geom(g).name, reached[g], bound[g])
         assert bound[g] - reached[g] < 0.03, (m.geom(g).name, reached[g], bound[g])

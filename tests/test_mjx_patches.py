@@ -68,6 +68,12 @@ def test_early_exit_linesearch_is_the_scan_without_its_no_ops():
         with mjx_linesearch.mode(mode):
             return jax.jit(jax.vmap(lambda c: solver._while_loop_scan(cond, body, c, 10)))(init)
 
+    def whiles(mode):  # the mode really switches the loop: the while path adds a while
+        with mjx_linesearch.mode(mode):
+            f = jax.vmap(lambda c: solver._while_loop_scan(cond, body, c, 10))
+            return str(jax.make_jaxpr(f)(init)).count("while[")
+
+    assert whiles("while") == whiles("scan") + 1
     scan, loop = looped("scan"), looped("while")
     np.testing.assert_array_equal(loop[2], [0, 2, 5, 10])
     for a, b in zip(scan, loop, strict=True):

@@ -175,13 +175,24 @@ def export_model(folder: str | pathlib.Path) -> pathlib.Path:
 def arm_reach(m: mujoco.MjModel, geom: int) -> float:
     """An upper bound on the distance from the arm's root joint to any point of an arm geom, in
     every configuration: the triangle inequality over the body offsets of its chain, plus the
-    geom's farthest end and its radius and margin. A plane farther from the root than this can
-    never touch the geom (exact pruning)."""
+    geom's farthest end and its radius and margin. A plane farther from the root than this (and
+    its own margin) can never touch the geom (exact pruning). Valid for capsules and spheres on
+    a chain of hinges through their body origins, with the root body a child of the world: the
+    assumptions are checked, not taken."""
     root, body = m.body(_ARM_ROOT_BODY).id, int(m.geom_bodyid[geom])
+    if m.body_parentid[root] != 0:
+        raise ValueError(f"{_ARM_ROOT_BODY!r} must be a child of the world body")
+    if m.geom_type[geom] not in (mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_SPHERE):
+        raise ValueError(f"arm_reach bounds capsules and spheres, not geom {m.geom(geom).name!r}")
     chain = 0.0
-    while body != root:
+    while True:
         if body == 0:
             raise ValueError(f"geom {m.geom(geom).name!r} is not on the arm")
+        for j in range(m.body_jntadr[body], m.body_jntadr[body] + m.body_jntnum[body]):
+            if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE or np.any(m.jnt_pos[j] != 0):
+                raise ValueError(f"joint {m.joint(j).name!r}: arm_reach needs hinges at the origin")
+        if body == root:
+            break
         chain += float(np.linalg.norm(m.body_pos[body]))
         body = int(m.body_parentid[body])
     half = m.geom_size[geom][1] if m.geom_type[geom] == mujoco.mjtGeom.mjGEOM_CAPSULE else 0.0
@@ -206,7 +217,7 @@ def _prune_contacts(m: mujoco.MjModel, by_reach: bool = True) -> None:
     """Keep only the contacts the task needs (see the module docstring)."""
     m.geom_contype[:] = 0
     m.geom_conaffinity[:] = 0
-    wall = min(plane_distance(m, w) for w in _WALL_GEOMS)
+    wall = min(plane_distance(m, w) - m.geom_margin[m.geom(w).id] for w in _WALL_GEOMS)
 
     def put(names, contype, conaffinity):
         for n in names:
