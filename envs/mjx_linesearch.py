@@ -13,8 +13,8 @@ float32's resolution, 24-25 steps, and a few reach 30).
 the same predicate: under `vmap` it runs until the slowest env of the batch has converged (its
 converged envs repeat a step whose result is discarded, as the scan's no-op branch would keep
 it). The same values, bit for bit; no reverse-mode gradient through the solver (nothing here
-differentiates the physics). On the 2-core CPU, bring_ball `fidelity` at 64 envs ran 1.6x the
-env steps/s (153-162 against 95-102, alternating in one process). A GPU pays a host round trip
+differentiates the physics). On the 2-core CPU, bring_ball `fidelity` at 64 envs ran about 2x
+the env steps/s (benchmarks/RESULTS.md, 2026-12-15 afternoon). A GPU pays a host round trip
 per loop iteration for the predicate, so each physics config names its mode (`linesearch`),
 and `benchmarks/physics_sweep.py` times both (`+while-ls`, `+scan-ls`).
 
@@ -63,11 +63,17 @@ def install() -> bool:
     return True
 
 
+def check_mode(name: str, owner: str = "line search") -> str:
+    """`name` if it is one of `MODES`; a ValueError naming `owner` and the valid ones otherwise."""
+    if name not in MODES:
+        raise ValueError(f"{owner}: unknown line-search mode {name!r}; valid: {MODES}")
+    return name
+
+
 @contextlib.contextmanager
 def mode(name: str):
     """Trace the MJX solver calls made inside the block with the line search as `name`."""
-    if name not in MODES:
-        raise ValueError(f"unknown line-search mode {name!r}; valid: {MODES}")
+    check_mode(name)
     if not install():
         yield
         return

@@ -18,7 +18,7 @@ Two physics configs (`PHYSICS`), picked by name:
   contacts (`max_contact_points`, see `fast`): the same physics while no more than 24 touch at
   once (scripted grasps reach 7, random actions 4; the MJX-vs-CPU-MuJoCo test checks it).
   MJX's line search stops when the batch has converged instead of running all 50 iterations
-  (`linesearch="while"`, envs/mjx_linesearch.py: the same values, 1.6x on the CPU).
+  (`linesearch="while"`, envs/mjx_linesearch.py: the same values, about 2x on the CPU).
 - `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 5 solver / 5 line-search
   iterations, and contacts pruned by contype/conaffinity to the ones the task needs: ball vs
   every arm geom and vs floor/walls; the links that can reach the floor or walls (lower arm,
@@ -53,7 +53,7 @@ import xml.etree.ElementTree as ET
 import mujoco
 import numpy as np
 
-from envs.mjx_linesearch import MODES as LINESEARCH_MODES
+from envs.mjx_linesearch import check_mode as check_linesearch
 from envs.solver_options import CONES, set_options
 
 CONTROL_TIMESTEP = 0.01  # seconds, dm_control's _CONTROL_TIMESTEP
@@ -101,8 +101,7 @@ class PhysicsConfig:
     def __post_init__(self):
         if self.cone is not None and self.cone not in CONES:
             raise ValueError(f"physics {self.name!r}: cone must be pyramidal or elliptic")
-        if self.linesearch not in LINESEARCH_MODES:
-            raise ValueError(f"physics {self.name!r}: linesearch must be one of {LINESEARCH_MODES}")
+        check_linesearch(self.linesearch, f"physics {self.name!r}")
         if self.max_contact_points is not None and self.max_contact_points < 1:
             raise ValueError(f"physics {self.name!r}: max_contact_points must be >= 1")
 
@@ -222,8 +221,9 @@ def _prune_contacts(m: mujoco.MjModel, by_reach: bool = True) -> None:
     def put(names, contype, conaffinity):
         for n in names:
             g = m.geom(n).id
-            reaches = conaffinity & _FLOOR and (not by_reach or arm_reach(m, g) >= wall)
-            m.geom_contype[g], m.geom_conaffinity[g] = contype, conaffinity | (_WALL * reaches)
+            walls = conaffinity & _FLOOR and (not by_reach or arm_reach(m, g) >= wall)
+            m.geom_contype[g] = contype
+            m.geom_conaffinity[g] = conaffinity | _WALL if walls else conaffinity
 
     for n in _FLOOR_GEOMS + _WALL_GEOMS:
         g = m.geom(n).id

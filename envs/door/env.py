@@ -55,8 +55,8 @@ class Door(Env):
         mjx_tree_barrier.install()  # see envs/mjx_tree_barrier.py
         mjx_small_cholesky.install()  # see envs/mjx_small_cholesky.py
         cfg = replace_config(config or DoorConfig(), overrides, "Door")
-        self.n_substeps = physics_config(cfg.physics).substeps
-        self.linesearch = physics_config(cfg.physics).linesearch
+        physics = physics_config(cfg.physics)
+        self.n_substeps, self.linesearch = physics.substeps, physics.linesearch
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")
         self.config = cfg

@@ -40,7 +40,7 @@ import shutil
 import mujoco
 import numpy as np
 
-from envs.mjx_linesearch import MODES as LINESEARCH_MODES
+from envs.mjx_linesearch import check_mode as check_linesearch
 from envs.solver_options import set_options
 
 ROBOT, GRIPPER, DOOR = "robot0_", "robot0_gripper0_", "door_"
@@ -82,8 +82,7 @@ class DoorPhysics:
     linesearch: str = "scan"  # MJX's line-search loop, "scan" or "while" (envs/mjx_linesearch.py)
 
     def __post_init__(self):
-        if self.linesearch not in LINESEARCH_MODES:
-            raise ValueError(f"door physics: linesearch must be one of {LINESEARCH_MODES}")
+        check_linesearch(self.linesearch, "door physics")
 
 
 PHYSICS = {
