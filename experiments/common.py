@@ -83,8 +83,8 @@ class Args:
     process_id: int = 0
 
 
-def _finite(x: float, spec: str) -> str:
-    return format(x, spec) if np.isfinite(x) else "-"
+def _finite(x: float, spec: str, otherwise: str = "-") -> str:
+    return format(x, spec) if np.isfinite(x) else otherwise
 
 
 def parse_overrides(items) -> dict:
@@ -257,6 +257,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     saved_chunk = start if args.resume else None  # the newest complete checkpoint
     saving = False
     stop = StopRequest()
+    headline = {"max_pot": "-", "ret": "-"}
     try:
         with stop:
             for c in range(start, cfg.num_chunks):
@@ -282,11 +283,14 @@ def main(env_name: str, defaults: Args | None = None) -> str:
                 # interrupt before this line checkpoints the chunk before (its row, if logged, is
                 # dropped on resume).
                 ts, done_chunk = new_ts, c + 1
-                bar.set_postfix(  # "-": no episode has ended in this chunk (500 steps each)
-                    max_pot=_finite(m["train/max_task_potential"], ".1f"),
-                    ret=_finite(m["train/episode_return"], ".1f"),
-                    sps=f"{m['perf/env_steps_per_s']:.0f}",
-                )
+                # Episodes end every episode_length / chunk_steps chunks: the bar keeps the last
+                # chunk's that had finished episodes ("-" until the first one).
+                for name, key in (
+                    ("max_pot", "train/max_task_potential"),
+                    ("ret", "train/episode_return"),
+                ):
+                    headline[name] = _finite(m[key], ".1f", headline[name])
+                bar.set_postfix(**headline, sps=f"{m['perf/env_steps_per_s']:.0f}")
                 bar.update(1)
                 # Every process stops at the same chunk: process 0's clock, anyone's Ctrl-C.
                 out_of_time = bool(

@@ -28,6 +28,9 @@ from envs.wrappers import BatchedEnv
 
 N_RESET, N_ROLL, T_ROLL, T_FID = 256, 4, 300, 100
 SCRIPTED = np.array([False, False, True, True])
+# Env 3 closes with the grasp option's fixed action (arm 0, gripper closing), env 2 with the
+# controller's own (gravity held, gripper closing).
+GRASP_OPTION = jnp.array([False, False, False, True])
 INFO_KEYS = {"rng", "stage_values", "subtask_rewards", "count_cell"}
 METRIC_KEYS = {"task_potential", "reach", "grasp", "place"}
 DATA_FIELDS = ("qpos", "qvel", "mocap_pos", "mocap_quat")
@@ -64,7 +67,7 @@ def _make_rollout(env, batched, steps):
     def run(state, key, scripted):
         def body(s, k):
             rand = jax.random.uniform(k, (batched.num_envs, 5), minval=-1.0, maxval=1.0)
-            script = jax.vmap(lambda st: scripted_action(env, st))(s)
+            script = jax.vmap(lambda st, g: scripted_action(env, st, g))(s, GRASP_OPTION)
             a = jnp.where(scripted[:, None], script, rand)
             s = batched.step(s, a)
             out = {f: getattr(s.data, f) for f in DATA_FIELDS}
@@ -420,7 +423,8 @@ def test_same_key_same_trajectory(rollout_fn, roll_start, rollout):
 
 
 def test_scripted_controller_solves_the_task(rollout):
-    """Reach, close, carry on the `fast` MJX env: Φ_task passes 100 (upper bound 125)."""
+    """Reach, close, carry on the `fast` MJX env: Φ_task passes 100 (upper bound 125), also
+    when the grasp option's default action does the closing (env 3)."""
     _, traj = rollout
     phi = traj["phi"][:, SCRIPTED]
     assert phi.max(axis=0).min() > 100, phi.max(axis=0)

@@ -15,6 +15,7 @@ cap must leave room for; counted on configs without a cap).
 from __future__ import annotations
 
 import argparse
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -52,6 +53,7 @@ def scripted_rollout(
     steps: int,
     scripted: bool = True,
     place_grip: float | None = None,
+    grasp_option: bool = False,
 ) -> dict[str, np.ndarray]:
     """From `reset(keys)`, under the scripted controller (or uniform random actions): per env
     the max Φ_task, the most contacts within margin at once, and how often the grasp gate
@@ -59,7 +61,8 @@ def scripted_rollout(
 
     With `place_grip`, once the gate has opened the gripper follows the place option's default
     action (`make_place_default(place_grip)`: that closing command while the gate is open, 0
-    otherwise) instead of the controller's full closing, as it does under the options chain."""
+    otherwise) instead of the controller's full closing, as it does under the options chain;
+    with `grasp_option` the closing phase is the grasp option's default action (arm torques 0)."""
     from envs.bring_ball.options import GRIPPER_DIM, make_place_default
     from envs.bring_ball.scripted import scripted_action
 
@@ -72,7 +75,7 @@ def scripted_rollout(
         def body(carry, k):
             s, opened = carry
             if scripted:
-                a = jax.vmap(lambda st: scripted_action(env, st))(s)
+                a = jax.vmap(lambda st: scripted_action(env, st, grasp_option))(s)
             else:
                 a = jax.random.uniform(k, (keys.shape[0], 5), minval=-1.0, maxval=1.0)
             if place is not None:
@@ -104,20 +107,26 @@ def grasp_table(
     seed: int,
     model_dir,
     place_grips: tuple[float | None, ...] = (None,),
+    grasp_option: bool = False,
 ) -> None:
     """Print the scripted controller's success rate, grasp-gate drops and peak contact count
-    per config (and per place-option gripper command, see `scripted_rollout`)."""
+    per config (and per place-option gripper command, and with the grasp option's own closing
+    action if `grasp_option`: see `scripted_rollout`)."""
     keys = jax.random.split(jax.random.PRNGKey(seed), num_envs)
     for name in physics:
         env = BringBall(physics=name, model_dir=model_dir, ball_speed=0.0)
         rand = scripted_rollout(env, keys, steps, scripted=False)
-        for grip in place_grips:
-            out = scripted_rollout(env, keys, steps, place_grip=grip)
+        closings = ("controller", "grasp option") if grasp_option else ("controller",)
+        for closing, grip in itertools.product(closings, place_grips):
+            out = scripted_rollout(
+                env, keys, steps, place_grip=grip, grasp_option=closing == "grasp option"
+            )
             ok = int((out["max_phi"] > 100.0).sum())
             drops = out["gate_drops"]
             carry = "full closing" if grip is None else f"place default {grip:g}"
             print(
-                f"{name:<24} carry grip {carry:<18} scripted success {ok}/{num_envs}; gate "
+                f"{name:<24} close by {closing:<12} carry grip {carry:<18} scripted success "
+                f"{ok}/{num_envs}; gate "
                 f"drops {int(drops.sum())} in {int((drops > 0).sum())} envs; peak contacts "
                 f"within margin: scripted {out['max_active_contacts'].max()}, "
                 f"random actions {rand['max_active_contacts'].max()}",
@@ -178,10 +187,18 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="for --grasp: also carry with the place option's default gripper command(s)",
     )
+    parser.add_argument(
+        "--grasp-option",
+        action="store_true",
+        help="for --grasp: also close with the grasp option's default action (arm torques 0)",
+    )
     args = parser.parse_args(argv)
     if args.grasp:
         grips = (None, *(args.place_grip or ()))
-        grasp_table(args.physics, args.grasp, args.grasp_steps, args.seed, args.model_dir, grips)
+        grasp_table(
+            args.physics, args.grasp, args.grasp_steps, args.seed, args.model_dir, grips,
+            args.grasp_option,
+        )  # fmt: skip
         return
 
     kw = dict(model_dir=args.model_dir, ball_speed=args.ball_speed)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 
 from envs.base import State
 from envs.bring_ball.env import BringBall
+from envs.bring_ball.options import grasp_default
 
 CLOSE_DISTANCE = 0.025
 HOVER = 0.08
@@ -24,8 +25,12 @@ KP, KA, KN = 8.0, 4.0, 2.0
 KV = (1.5, 1.0, 0.5, 0.2)
 
 
-def scripted_action(env: BringBall, state: State) -> jax.Array:
-    """The controller's action [5] for one (unbatched) state."""
+def scripted_action(env: BringBall, state: State, grasp_option=False) -> jax.Array:
+    """The controller's action [5] for one (unbatched) state.
+
+    With `grasp_option` (a bool, traced or not) the closing phase is the grasp option's default
+    action instead (Section 4.1.2: arm torques 0, gripper fully closing), as under the options
+    chain once reach hands over: whether that fixed action closes on the ball."""
     ix, data = env.ix, state.data
     s = env.task_state(data)
     p, ball, target = s["grasp"], s["ball"], s["target"]
@@ -46,4 +51,6 @@ def scripted_action(env: BringBall, state: State) -> jax.Array:
     qd_target = pinv @ err + null
     tau = jnp.asarray(KV) * (qd_target - qvel) + data.qfrc_bias[ix.arm_qvel]
     arm = jnp.clip(tau / jnp.asarray(ix.arm_gear), -1.0, 1.0)
-    return jnp.concatenate([arm, grip[None]]).astype(jnp.float32)
+    action = jnp.concatenate([arm, grip[None]]).astype(jnp.float32)
+    option = grasp_default(state.obs, state.info["stage_values"])
+    return jnp.where(grasp_option & near & ~grasped, option, action)
