@@ -27,7 +27,7 @@ import time
 import jax
 import numpy as np
 
-from benchmarks.record import cpu_name, device_name, git_commit
+from benchmarks.record import compiler_flags, cpu_name, device_name, git_commit
 
 DEFAULT_NUM_ENVS = (256, 1024, 4096, 16384)
 RESULTS = pathlib.Path(
@@ -109,7 +109,7 @@ def append(row: dict, out: pathlib.Path | None) -> None:
     """Write one figure as soon as it is measured, so a run cut short keeps what it measured."""
     if out is not None:
         with out.open("a") as f:
-            f.write(json.dumps(row) + "\n")
+            f.write(json.dumps({**row, **compiler_flags()}) + "\n")
 
 
 def record(rows: list[dict], out: pathlib.Path | None) -> None:

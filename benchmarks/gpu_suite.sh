@@ -6,6 +6,7 @@
 #   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
+#   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
@@ -15,7 +16,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, linesearch or reproduce}
+group=${1:?goals, peer, scale, probes, linesearch, xla or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -82,6 +83,20 @@ linesearch)
   run ls_door 150 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
     --num-envs 8192 --steps 20 --variants fast fast+while-ls
   ;;
+xla)
+  # XLA's Triton GEMM emitter for every matmul, which MJX's users set for speed; MJX's matmuls
+  # are many small batched ones. Each env's `fast` step without it, then with it (the flag is
+  # read when the process starts, so each figure is a process of its own).
+  run triton_off 100 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 50 --variants fast
+  XLA_FLAGS=--xla_gpu_triton_gemm_any=true run triton_on 100 python -m benchmarks.physics_sweep \
+    --model-dir "$M/bring_ball" --num-envs 16384 --steps 50 --variants fast
+  run door_triton_off 110 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 8192 --steps 20 --variants fast
+  XLA_FLAGS=--xla_gpu_triton_gemm_any=true run door_triton_on 110 python -m \
+    benchmarks.physics_sweep --env door --model-dir "$M/door" --num-envs 8192 --steps 20 \
+    --variants fast
+  ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
@@ -98,7 +113,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, linesearch, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, reproduce)" >&2
   exit 2
   ;;
 esac

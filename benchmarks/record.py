@@ -52,6 +52,11 @@ def git_commit() -> str:
         return "unknown"
 
 
+def compiler_flags() -> dict:
+    """`{"xla_flags": ...}` where XLA_FLAGS is set (compiler flags change a figure), else {}."""
+    return {"xla_flags": os.environ["XLA_FLAGS"]} if os.environ.get("XLA_FLAGS") else {}
+
+
 def append_result(benchmark, env, config, num_envs, value, unit, device, extra=None, path=None):
     row = {
         "benchmark": benchmark,
@@ -66,6 +71,7 @@ def append_result(benchmark, env, config, num_envs, value, unit, device, extra=N
     }
     if extra:
         row.update(extra)
+    row.update(compiler_flags())
     with open(path or os.environ.get("SEQSOAC_RESULTS", RESULTS), "a") as f:
         f.write(json.dumps(row) + "\n")
     return row
