@@ -170,7 +170,7 @@ def test_arm_reach_bounds_every_configuration(fidelity):
     joints = [m.joint(n) for n in model.ARM_JOINTS + model.GRIPPER_JOINTS]
     reached = dict.fromkeys(arm, 0.0)
     walls = [m.geom(w).id for w in ("wall1", "wall2")]
-    wall_distance = model.plane_distance(m, "wall1")
+    clearance = model.wall_clearance(m)
     nearest = {}
     for i in range(400):
         for j in joints:
@@ -182,7 +182,7 @@ def test_arm_reach_bounds_every_configuration(fidelity):
             axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
             far = max(np.linalg.norm(d.geom_xpos[g] + s * half * axis - root) for s in (-1, 1))
             reached[g] = max(reached[g], far + m.geom_size[g][0])
-            for wall in walls if bound[g] < wall_distance else ():  # a pruned pair
+            for wall in walls if bound[g] < clearance else ():  # a pruned pair
                 gap = mujoco.mj_geomDistance(m, d, g, wall, 1.0, None)
                 nearest[g] = min(nearest.get(g, 1.0), gap)
     assert len(nearest) == 10  # every link but the tips never comes within margin of a wall

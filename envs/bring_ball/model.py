@@ -212,11 +212,17 @@ def plane_distance(m: mujoco.MjModel, plane: str) -> float:
     return float(normal @ (root - m.geom_pos[g]))
 
 
+def wall_clearance(m: mujoco.MjModel) -> float:
+    """How far an arm geom's `arm_reach` must stay below to never meet a wall: the nearest
+    wall's distance from the root joint, less that wall's margin."""
+    return min(plane_distance(m, w) - m.geom_margin[m.geom(w).id] for w in _WALL_GEOMS)
+
+
 def _prune_contacts(m: mujoco.MjModel, by_reach: bool = True) -> None:
     """Keep only the contacts the task needs (see the module docstring)."""
     m.geom_contype[:] = 0
     m.geom_conaffinity[:] = 0
-    wall = min(plane_distance(m, w) - m.geom_margin[m.geom(w).id] for w in _WALL_GEOMS)
+    wall = wall_clearance(m)
 
     def put(names, contype, conaffinity):
         for n in names:
