@@ -7,6 +7,7 @@
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
+#   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the flag, the door's stages
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
@@ -16,7 +17,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, linesearch, xla or reproduce}
+group=${1:?goals, peer, scale, probes, linesearch, xla, triage or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -97,6 +98,19 @@ xla)
     benchmarks.physics_sweep --env door --model-dir "$M/door" --num-envs 8192 --steps 20 \
     --variants fast
   ;;
+triage)
+  # One slot for what decides the env goals' next step: bring_ball at twice the envs with and
+  # without the Triton flag (each a process of its own), the door at twice the envs, and where
+  # the door's step goes on the GPU (its CPU breakdown is in RESULTS.md).
+  run bring_ball_32k 110 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 32768 --steps 50 --variants fast
+  XLA_FLAGS=--xla_gpu_triton_gemm_any=true run bring_ball_32k_triton 110 python -m \
+    benchmarks.physics_sweep --model-dir "$M/bring_ball" --num-envs 32768 --steps 50 --variants fast
+  run door_16k 150 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 16384 --steps 20 --variants fast
+  run door_breakdown 120 python -m benchmarks.step_breakdown --env door --physics fast \
+    --models "$M" --num-envs 8192
+  ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
@@ -113,7 +127,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, triage, reproduce)" >&2
   exit 2
   ;;
 esac
