@@ -108,7 +108,7 @@ triage)
     benchmarks.physics_sweep --model-dir "$M/bring_ball" --num-envs 32768 --steps 50 --variants fast
   run door_16k 150 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
     --num-envs 16384 --steps 20 --variants fast
-  run door_breakdown 120 python -m benchmarks.step_breakdown --env door --physics fast \
+  run door_breakdown 170 python -m benchmarks.step_breakdown --env door --physics fast \
     --models "$M" --num-envs 8192
   ;;
 reproduce)
