@@ -7,7 +7,7 @@
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
-#   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the flag, the door's stages
+#   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the door's cap and stages
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
@@ -99,15 +99,14 @@ xla)
     --variants fast
   ;;
 triage)
-  # One slot for what decides the env goals' next step: bring_ball at twice the envs with and
-  # without the Triton flag (each a process of its own), the door at twice the envs, and where
-  # the door's step goes on the GPU (its CPU breakdown is in RESULTS.md).
+  # One slot for what decides the env goals' next step: bring_ball at twice the envs, the door
+  # at twice the envs with its 12-contact cap and with 8 (the scripted opener has at most 9
+  # contacts at once on CPU MuJoCo, mostly fewer: benchmarks/RESULTS.md), and where the door's
+  # step goes on the GPU.
   run bring_ball_32k 110 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 32768 --steps 50 --variants fast
-  XLA_FLAGS=--xla_gpu_triton_gemm_any=true run bring_ball_32k_triton 110 python -m \
-    benchmarks.physics_sweep --model-dir "$M/bring_ball" --num-envs 32768 --steps 50 --variants fast
-  run door_16k 150 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
-    --num-envs 16384 --steps 20 --variants fast
+  run door_16k 210 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 16384 --steps 20 --variants fast fast+cap8
   run door_breakdown 170 python -m benchmarks.step_breakdown --env door --physics fast \
     --models "$M" --num-envs 8192
   ;;

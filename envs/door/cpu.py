@@ -64,6 +64,7 @@ class CpuDoor:
         d.ctrl[ix.gripper_actuators] = self.grip_bias
         self.posture = np.array(arm_qpos, np.float64)
         mujoco.mj_forward(m, d)
+        self.peak_contacts = d.ncon  # the most contacts at once since the reset (MJX caps them)
 
     def step(self, action) -> None:
         m, d, ix = self.m, self.d, self.ix
@@ -77,6 +78,7 @@ class CpuDoor:
             d.ctrl[ix.arm_actuators] = np.asarray(tau)
             d.ctrl[ix.gripper_actuators] = self.grip_bias + self.grip_weight * command
             mujoco.mj_step2(m, d)
+            self.peak_contacts = max(self.peak_contacts, d.ncon)  # those mj_step1 detected
         mujoco.mj_kinematics(m, d)
 
     def _view(self):

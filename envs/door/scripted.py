@@ -117,8 +117,10 @@ def run(cpu, door_pos, door_quat, steps=200, **kw):
 def opener_table(physics_names, n: int, steps: int = 150, seed: int = 0, model_dir=None):
     """The scripted opener under each physics config, on CPU MuJoCo, from the same `n` door poses
     sampled as the env's reset samples them (the arm at Jaco's initial joints, without the
-    reset's joint noise): how many reach Φ_task > 100 and fire g_grasp, and
-    the mean of the episodes' max Φ_task. A faster config keeps the task only if these hold."""
+    reset's joint noise): how many reach Φ_task > 100 and fire g_grasp, the mean of the
+    episodes' max Φ_task, and the most contacts at once (MJX's `max_contact_points` keeps the
+    nearest that many: a cap at or above it changes nothing here). A faster config keeps the task
+    only if these hold."""
     import jax
 
     from envs.door.cpu import CpuDoor
@@ -127,14 +129,17 @@ def opener_table(physics_names, n: int, steps: int = 150, seed: int = 0, model_d
     keys = jax.random.split(jax.random.PRNGKey(seed), n)
     poses = [tuple(np.asarray(x) for x in sample_door_pose(ResetConfig(), k)) for k in keys]
     print(f"scripted opener, {n} door poses, {steps} steps:")
-    print(f"{'physics':<20} {'opened (Φ_task > 100)':>22} {'grasped':>8} {'mean max Φ_task':>16}")
+    print(
+        f"{'physics':<20} {'opened (Φ_task > 100)':>22} {'grasped':>8} {'mean max Φ_task':>16} "
+        f"{'peak contacts':>14}"
+    )
     for name in physics_names:
         cpu = CpuDoor(physics=name, model_dir=model_dir)
         best = []
         for pos, quat in poses:
             _, values, _ = run(cpu, pos, quat, steps=steps)
             phi = jax.vmap(cpu.task.potential_from_values)(values)  # Φ_task (Def. 5)
-            best.append((float(phi.max()), values[:, 1].max()))
-        phi, grasp = np.array(best).T
+            best.append((float(phi.max()), values[:, 1].max(), cpu.peak_contacts))
+        phi, grasp, contacts = np.array(best).T
         print(f"{name:<20} {f'{np.sum(phi > 100)}/{n}':>22} {f'{np.sum(grasp == 1)}/{n}':>8} "
-              f"{phi.mean():>16.1f}", flush=True)  # fmt: skip
+              f"{phi.mean():>16.1f} {int(contacts.max()):>14}", flush=True)  # fmt: skip
