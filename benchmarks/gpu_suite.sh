@@ -69,7 +69,8 @@ probes)
     --model-dir "$M/door" --num-envs 8192 --steps 20 --variants fast
   run bring_ball_breakdown 110 python -m benchmarks.step_breakdown --env bring_ball \
     --physics fast --models "$M" --num-envs 16384
-  run learner 150 python -m benchmarks.learner_breakdown --env bring_ball --physics fast \
+  # The learner breakdown compiles four programs, three with the env: 150 s did not do on an H200.
+  run learner 300 python -m benchmarks.learner_breakdown --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain
   run fidelity 90 python -m benchmarks.env_throughput --model-dir "$M/bring_ball" \
     --configs fidelity --num-envs 4096 --steps 20 --dm-control-steps 0
