@@ -26,7 +26,7 @@ controller outputs per action, so the timestep is not swept); until 2026-12-15 i
 earlier door rows named `fast` in results.jsonl ran 10/10 and `fast+it5/5` is the `fast` of now.
 `--grasp N` then runs the scripted controller under each variant from N initial states:
 bring_ball's grasps in MJX, the door's openings on CPU MuJoCo with the same solver options
-(`envs.door.scripted.opener_table`).
+(`envs.door.scripted.opener_table`), or with `--mjx-opener` in MJX, where the contact cap applies.
 
     python -m benchmarks.physics_sweep --model-dir exported_models/bring_ball --num-envs 4096
     python -m benchmarks.physics_sweep --env door --model-dir exported_models/door --num-envs 8192
@@ -103,6 +103,11 @@ def main(argv: list[str] | None = None) -> None:
         help="then the scripted controller's table over N initial states (bring_ball: grasps, "
         "MJX; door: openings, CPU MuJoCo)",
     )
+    p.add_argument(
+        "--mjx-opener",
+        action="store_true",
+        help="door: run the scripted opener's control steps in MJX (so the contact cap applies)",
+    )
     p.add_argument("--no-record", action="store_true")
     args = p.parse_args(argv)
     variants = VARIANTS[args.env]
@@ -130,7 +135,8 @@ def main(argv: list[str] | None = None) -> None:
             append(row, None if args.no_record else RESULTS)
             print(f"{name + suffix:<40} num_envs={n:>6}: {value:>12,.0f} env steps/s", flush=True)
     if args.grasp and args.env == "door":
-        opener_table([register("door", n) for n in names], args.grasp, model_dir=args.model_dir)
+        physics = [register("door", n) for n in names]
+        opener_table(physics, args.grasp, model_dir=args.model_dir, mjx=args.mjx_opener)
     elif args.grasp:
         grasp_table(
             [register(args.env, n) for n in names],

@@ -2,7 +2,8 @@
 
 For exploration, the scripted opener and cross-checks against the MJX env (one `mujoco.mj_step1`
 -> OSC torques -> `mj_step2` per physics step, exactly the MJX env's order). Not batched, not
-jitted end to end: a tool, not a training env.
+jitted end to end: a tool, not a training env. `MjxStepDoor` is the same tool with the MJX env's
+own control step in place of CPU MuJoCo's, for what only MJX does (its contact cap, its solver).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import mujoco
 import numpy as np
 
 from envs.door import osc
+from envs.door.env import Door, DoorConfig
 from envs.door.model import (
     ARM_INIT_QPOS,
     GRIPPER_INIT_QPOS,
@@ -100,3 +102,40 @@ class CpuDoor:
 
     def obs(self) -> np.ndarray:
         return np.asarray(observe(self.ix, self._view()))
+
+
+class MjxStepDoor(CpuDoor):
+    """`CpuDoor` whose control step is the MJX env's (`Door.physics_step`, one env, jitted): the
+    state (qpos, qvel, ctrl, the door's pose marker, the solver's warm start) goes to MJX and back
+    at every step, and CPU MuJoCo recomputes what the scripted opener reads from it. So a physics
+    config's MJX-only settings (`max_contact_points`) are judged on the task."""
+
+    STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart")
+
+    def __init__(self, physics: str = "fast", model_dir=None, latch: bool = False):
+        from mujoco import mjx
+
+        env = Door(DoorConfig(physics=physics, model_dir=model_dir, latch=latch))
+        super().__init__(env)
+        data0 = mjx.make_data(env.mjx_model)
+
+        def step(state, action, posture):
+            d = mjx.kinematics(env.mjx_model, data0.replace(**state))  # the goal reads the eef
+            d = env.physics_step(d, action, posture)
+            contact = d._impl.contact  # the contacts MJX kept (the cap's), within margin or not
+            within = jnp.sum(contact.dist < contact.includemargin)
+            return {k: getattr(d, k) for k in self.STATE}, within
+
+        self._mjx_step = jax.jit(step)
+
+    def step(self, action) -> None:
+        m, d = self.m, self.d
+        state = {k: jnp.asarray(getattr(d, k), jnp.float32) for k in self.STATE}
+        a = jnp.asarray(np.clip(action, -1.0, 1.0), jnp.float32)
+        state, within = self._mjx_step(state, a, jnp.asarray(self.posture, jnp.float32))
+        for k, v in state.items():
+            getattr(d, k)[:] = np.asarray(v)
+        d.time += self.n_substeps * m.opt.timestep
+        mujoco.mj_forward(m, d)
+        # Counted after each control step's last physics step (CPU MuJoCo's count: every step).
+        self.peak_contacts = max(self.peak_contacts, int(within))

@@ -114,27 +114,30 @@ def run(cpu, door_pos, door_quat, steps=200, **kw):
     return np.array(actions), np.array(values), opener.phases
 
 
-def opener_table(physics_names, n: int, steps: int = 150, seed: int = 0, model_dir=None):
+def opener_table(
+    physics_names, n: int, steps: int = 150, seed: int = 0, model_dir=None, mjx: bool = False
+):
     """The scripted opener under each physics config, on CPU MuJoCo, from the same `n` door poses
     sampled as the env's reset samples them (the arm at Jaco's initial joints, without the
     reset's joint noise): how many reach Φ_task > 100 and fire g_grasp, the mean of the
     episodes' max Φ_task, and the most contacts at once (MJX's `max_contact_points` keeps the
     nearest that many: a cap at or above it changes nothing here). A faster config keeps the task
-    only if these hold."""
+    only if these hold. With `mjx`, each control step is the MJX env's (`MjxStepDoor`: its
+    contact cap applies; contacts are then counted after each control step's last physics step)."""
     import jax
 
-    from envs.door.cpu import CpuDoor
+    from envs.door.cpu import CpuDoor, MjxStepDoor
     from envs.door.reset import ResetConfig, sample_door_pose
 
     keys = jax.random.split(jax.random.PRNGKey(seed), n)
     poses = [tuple(np.asarray(x) for x in sample_door_pose(ResetConfig(), k)) for k in keys]
-    print(f"scripted opener, {n} door poses, {steps} steps:")
+    print(f"scripted opener, {n} door poses, {steps} steps, {'MJX' if mjx else 'CPU MuJoCo'}:")
     print(
         f"{'physics':<20} {'opened (Φ_task > 100)':>22} {'grasped':>8} {'mean max Φ_task':>16} "
         f"{'peak contacts':>14}"
     )
     for name in physics_names:
-        cpu = CpuDoor(physics=name, model_dir=model_dir)
+        cpu = (MjxStepDoor if mjx else CpuDoor)(physics=name, model_dir=model_dir)
         best = []
         for pos, quat in poses:
             _, values, _ = run(cpu, pos, quat, steps=steps)
