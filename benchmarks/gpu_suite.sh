@@ -101,13 +101,12 @@ xla)
   ;;
 triage)
   # One slot for what decides the env goals' next step: bring_ball at twice the envs, the door
-  # at twice the envs with its 12-contact cap and with 8 (the scripted opener has at most 9
-  # contacts at once on CPU MuJoCo, mostly fewer: benchmarks/RESULTS.md), and where the door's
+  # at twice the envs with its cap of 8 contacts (`fast`) and its former 12, and where the door's
   # step goes on the GPU.
   run bring_ball_32k 110 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 32768 --steps 50 --variants fast
   run door_16k 210 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
-    --num-envs 16384 --steps 20 --variants fast fast+cap8
+    --num-envs 16384 --steps 20 --variants fast fast+cap12
   run door_breakdown 170 python -m benchmarks.step_breakdown --env door --physics fast \
     --models "$M" --num-envs 8192
   ;;

@@ -21,9 +21,11 @@ ratios between them are like for like. The variants:
   or as MJX's fixed-length scan (envs/mjx_linesearch.py; the same values). `fast` and the
   door's `fast` scan (5 iterations), `fidelity` and the door's `thesis` loop (50).
 
-The door's `fast` keeps 12 contacts and 5/5 iterations at 0.005 s x 10 (the thesis's 10
+The door's `fast` keeps 8 contacts and 5/5 iterations at 0.005 s x 10 (the thesis's 10
 controller outputs per action, so the timestep is not swept); until 2026-12-15 it ran 10/10, so
-earlier door rows named `fast` in results.jsonl ran 10/10 and `fast+it5/5` is the `fast` of now.
+earlier door rows named `fast` in results.jsonl ran 10/10 and `fast+it5/5` is the `fast` of
+then; until that evening it kept 12 contacts (`fast+cap12`), so `fast+cap8` rows are the `fast`
+of now.
 `--grasp N` then runs the scripted controller under each variant from N initial states:
 bring_ball's grasps in MJX, the door's openings on CPU MuJoCo with the same solver options
 (`envs.door.scripted.opener_table`), or with `--mjx-opener` in MJX, where the contact cap applies.
@@ -66,7 +68,7 @@ BRING_BALL_VARIANTS = {
 DOOR_VARIANTS = {
     "fast": {},
     "fast+elliptic": {"cone": "elliptic"},
-    "fast+cap8": {"max_contact_points": 8},
+    "fast+cap12": {"max_contact_points": 12},  # door `fast` before 2026-12-15 (evening)
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # door `fast` before 2026-12-15
     "fast+while-ls": {"linesearch": "while"},
     "thesis": {},

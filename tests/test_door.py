@@ -18,7 +18,7 @@ import pytest
 from mujoco import mjx
 
 from envs.door import Door, osc
-from envs.door.cpu import CpuDoor
+from envs.door.cpu import CpuDoor, MjxStepDoor
 from envs.door.hull import in_hull_jit
 from envs.door.model import (
     ARM_INIT_QPOS,
@@ -259,6 +259,20 @@ def test_spec(batched):
 
 
 @mjx_tests
+def test_mjx_step_door_follows_cpu_mujoco(opened):
+    """The opener's tool with MJX control steps (its state to MJX and back at every step) stays
+    on CPU MuJoCo's track through the approach, from the same initial state and actions."""
+    actions, values, _ = opened
+    door = MjxStepDoor()
+    door.reset(DOOR_POS, DOOR_QUAT)
+    for t in range(12):
+        door.step(actions[t])
+        np.testing.assert_allclose(door.stage_values(), values[t + 1], rtol=0.02, atol=0.2)
+    assert values[12, 0] > values[0, 0] + 1.0  # the approach has moved the reach potential
+    assert door.d.time == pytest.approx(12 * 10 * 0.005)
+
+
+@mjx_tests
 def test_mjx_rollout(batched, opened):
     env, _, reset, step = batched
     s0 = reset(jax.random.PRNGKey(0))
@@ -286,9 +300,11 @@ def test_mjx_rollout(batched, opened):
         mjx_values.append(np.asarray(state.info["stage_values"][0]))
         assert jax.tree.structure(state) == struct0
         assert not np.isnan(np.asarray(state.obs)).any()
-        # the weld holds each door at its own sampled pose
+        # The weld holds each door at its own sampled pose. Under `fast`'s 5 solver iterations
+        # the pull against the hinge limit moves the root by up to 0.21 mm in MJX (the replay
+        # alone, with 12 contacts; 0.04 mm with 8), 2.7e-3 mm on CPU MuJoCo: 0.5 mm bounds both.
         door = np.asarray(state.data.xpos[:, ix.door_root])
-        np.testing.assert_allclose(door, np.asarray(state.data.mocap_pos[:, 0]), atol=1e-4)
+        np.testing.assert_allclose(door, np.asarray(state.data.mocap_pos[:, 0]), atol=5e-4)
         if t < 40:  # the approach: MJX tracks CPU MuJoCo on the same model
             np.testing.assert_allclose(mjx_values[-1], values[t + 1], rtol=0.02, atol=0.2)
     # The task is solvable in MJX: the replayed opener grasps and swings the door open.

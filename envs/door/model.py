@@ -91,9 +91,9 @@ PHYSICS = {
     # MJX's line search stops when the batch has converged (envs/mjx_linesearch.py).
     "thesis": DoorPhysics(0.005, 10, linesearch="while"),
     # "fast": the same rate, tuned for MJX: pyramidal cones, 5 / 5 iterations (10 / 10 until
-    # 2026-12-15: 1.21x on one H100), and the solver sees only the 12 nearest contacts of the 26
-    # pairs (docs/door.md measures the difference).
-    "fast": DoorPhysics(0.005, 10, 5, 5, "pyramidal", 12),
+    # 2026-12-15: 1.21x on one H100), and the solver sees only the 8 deepest contacts of the 26
+    # pairs (12 until 2026-12-15 evening: 1.087x on one H200; docs/door.md measures the task).
+    "fast": DoorPhysics(0.005, 10, 5, 5, "pyramidal", 8),
     # "robosuite": robosuite's own 0.002 s x 25.
     "robosuite": DoorPhysics(0.002, 25, linesearch="while"),
 }
