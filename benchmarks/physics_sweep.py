@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> None:
         type=int,
         default=0,
         help="then the scripted controller's table over N initial states (bring_ball: grasps, "
-        "MJX; door: openings, CPU MuJoCo)",
+        "MJX; door: openings, CPU MuJoCo, or MJX with --mjx-opener)",
     )
     p.add_argument(
         "--mjx-opener",

@@ -117,13 +117,14 @@ def run(cpu, door_pos, door_quat, steps=200, **kw):
 def opener_table(
     physics_names, n: int, steps: int = 150, seed: int = 0, model_dir=None, mjx: bool = False
 ):
-    """The scripted opener under each physics config, on CPU MuJoCo, from the same `n` door poses
-    sampled as the env's reset samples them (the arm at Jaco's initial joints, without the
-    reset's joint noise): how many reach Φ_task > 100 and fire g_grasp, the mean of the
-    episodes' max Φ_task, and the most contacts at once (MJX's `max_contact_points` keeps the
-    nearest that many: a cap at or above it changes nothing here). A faster config keeps the task
-    only if these hold. With `mjx`, each control step is the MJX env's (`MjxStepDoor`: its
-    contact cap applies; contacts are then counted after each control step's last physics step)."""
+    """The scripted opener under each physics config (CPU MuJoCo, or MJX with `mjx`), from the
+    same `n` door poses sampled as the env's reset samples them (the arm at Jaco's initial
+    joints, without the reset's joint noise): how many reach Φ_task > 100 and fire g_grasp, the
+    mean of the episodes' max Φ_task, and the most contacts at once (MJX's `max_contact_points`
+    keeps the deepest that many: a cap at or above it changes nothing here). A faster config
+    keeps the task only if these hold. With `mjx`, each control step is the MJX env's
+    (`MjxStepDoor`: its contact cap applies; contacts are then counted after each control step's
+    last physics step)."""
     import jax
 
     from envs.door.cpu import CpuDoor, MjxStepDoor
