@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import importlib.util
-import json
 import multiprocessing
 import os
 import pathlib
@@ -27,7 +26,7 @@ import time
 import jax
 import numpy as np
 
-from benchmarks.record import compiler_flags, cpu_name, device_name, git_commit
+from benchmarks.record import cpu_name, device_name, git_commit, write_row
 
 DEFAULT_NUM_ENVS = (256, 1024, 4096, 16384)
 RESULTS = pathlib.Path(
@@ -108,8 +107,7 @@ def dm_control_steps_per_second(num_procs: int, steps: int) -> float:
 def append(row: dict, out: pathlib.Path | None) -> None:
     """Write one figure as soon as it is measured, so a run cut short keeps what it measured."""
     if out is not None:
-        with out.open("a") as f:
-            f.write(json.dumps({**row, **compiler_flags()}) + "\n")
+        write_row(row, out)
 
 
 def record(rows: list[dict], out: pathlib.Path | None) -> None:

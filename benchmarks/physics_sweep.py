@@ -136,17 +136,11 @@ def main(argv: list[str] | None = None) -> None:
             row = {**base, "config": name + suffix, "num_envs": n, "value": value}
             append(row, None if args.no_record else RESULTS)
             print(f"{name + suffix:<40} num_envs={n:>6}: {value:>12,.0f} env steps/s", flush=True)
-    if args.grasp and args.env == "door":
-        physics = [register("door", n) for n in names]
+    physics = [register(args.env, n) for n in names] if args.grasp else []
+    if physics and args.env == "door":
         opener_table(physics, args.grasp, model_dir=args.model_dir, mjx=args.mjx_opener)
-    elif args.grasp:
-        grasp_table(
-            [register(args.env, n) for n in names],
-            args.grasp,
-            450,
-            seed=0,
-            model_dir=args.model_dir,
-        )
+    elif physics:
+        grasp_table(physics, args.grasp, 450, seed=0, model_dir=args.model_dir)
 
 
 if __name__ == "__main__":

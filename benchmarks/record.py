@@ -52,9 +52,14 @@ def git_commit() -> str:
         return "unknown"
 
 
-def compiler_flags() -> dict:
-    """`{"xla_flags": ...}` where XLA_FLAGS is set (compiler flags change a figure), else {}."""
-    return {"xla_flags": os.environ["XLA_FLAGS"]} if os.environ.get("XLA_FLAGS") else {}
+def write_row(row: dict, path=None) -> dict:
+    """Append one figure's row to `path` (default `$SEQSOAC_RESULTS`, else results.jsonl), with
+    the XLA_FLAGS it ran under where set (compiler flags change a figure); returns the row."""
+    if os.environ.get("XLA_FLAGS"):
+        row = {**row, "xla_flags": os.environ["XLA_FLAGS"]}
+    with open(path or os.environ.get("SEQSOAC_RESULTS", RESULTS), "a") as f:
+        f.write(json.dumps(row) + "\n")
+    return row
 
 
 def append_result(benchmark, env, config, num_envs, value, unit, device, extra=None, path=None):
@@ -71,7 +76,4 @@ def append_result(benchmark, env, config, num_envs, value, unit, device, extra=N
     }
     if extra:
         row.update(extra)
-    row.update(compiler_flags())
-    with open(path or os.environ.get("SEQSOAC_RESULTS", RESULTS), "a") as f:
-        f.write(json.dumps(row) + "\n")
-    return row
+    return write_row(row, path)

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from mujoco import mjx
 
 from envs.door import osc
 from envs.door.env import Door, DoorConfig
@@ -113,8 +114,6 @@ class MjxStepDoor(CpuDoor):
     STATE = ("qpos", "qvel", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart")
 
     def __init__(self, physics: str = "fast", model_dir=None, latch: bool = False):
-        from mujoco import mjx
-
         env = Door(DoorConfig(physics=physics, model_dir=model_dir, latch=latch))
         super().__init__(env)
         data0 = mjx.make_data(env.mjx_model)
@@ -136,6 +135,6 @@ class MjxStepDoor(CpuDoor):
         for k, v in state.items():
             getattr(d, k)[:] = np.asarray(v)
         d.time += self.n_substeps * m.opt.timestep
-        mujoco.mj_forward(m, d)
+        mujoco.mj_kinematics(m, d)  # as `CpuDoor.step` ends
         # Counted after each control step's last physics step (CPU MuJoCo's count: every step).
         self.peak_contacts = max(self.peak_contacts, int(within))
