@@ -8,6 +8,7 @@
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the door's cap and stages
+#   bash benchmarks/gpu_suite.sh profile LOGDIR  # the learner's kernels by scope; the door's goal sizes
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
@@ -17,7 +18,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, linesearch, xla, triage or reproduce}
+group=${1:?goals, peer, scale, probes, linesearch, xla, triage, profile or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -110,6 +111,16 @@ triage)
   run door_breakdown 170 python -m benchmarks.step_breakdown --env door --physics fast \
     --models "$M" --num-envs 8192
   ;;
+profile)
+  # Where the options chain's training step spends its device time against our one-option SAC
+  # (benchmarks/kernel_profile.py: per-kernel JSON and HLO text under LOGDIR/kernels), and the
+  # door's goal at 8192 envs and above.
+  run kernels 260 python -m benchmarks.kernel_profile --env bring_ball --physics fast \
+    --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain sac \
+    --out "$logs/kernels"
+  run door_sizes 300 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 8192 16384 32768 --steps 20 --variants fast
+  ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
@@ -126,7 +137,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, triage, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, triage, profile, reproduce)" >&2
   exit 2
   ;;
 esac

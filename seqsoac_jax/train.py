@@ -211,8 +211,10 @@ class Learner:
         k_act, k_term, k_next, k_first, k_val = jax.random.split(key, 5)
         env_state, option = ts.env_state, ts.option
         obs, sv = env_state.obs, env_state.info["stage_values"]
-        action = self.act(ts.params, option, obs, sv, k_act)
-        nxt = self.benv.step(env_state, action, t)
+        with jax.named_scope("act"):
+            action = self.act(ts.params, option, obs, sv, k_act)
+        with jax.named_scope("env_step"):
+            nxt = self.benv.step(env_state, action, t)
         s2, sv2 = nxt.info["final_obs"], nxt.info["final_stage_values"]
 
         if self.spec.execution == "sac":
@@ -227,17 +229,18 @@ class Learner:
             )
         reward = task_reward + bonus
 
-        beta = self.termination_probs(ts.params, option, s2)
-        terminate = jax.random.uniform(k_term, beta.shape) < beta
-        # Option values at the state each env goes on from: s' where the episode continues (the
-        # successor pick on termination), the fresh initial state where it was reset (first pick).
-        values = self.all_option_values(ts.params, ts.target_critic, nxt, k_val)
-        new_option = next_option(
-            self.spec, option, terminate, values, k_next, self.agent.option_temperature
-        )
-        done = nxt.done > 0.5
-        start = first_option(self.spec, values, k_first, self.agent.option_temperature)
-        new_option = jnp.where(done, start, new_option)
+        with jax.named_scope("terminate"):
+            beta = self.termination_probs(ts.params, option, s2)
+            terminate = jax.random.uniform(k_term, beta.shape) < beta
+            # Option values at the state each env goes on from: s' where the episode continues
+            # (the successor pick on termination), the fresh initial state where it was reset.
+            values = self.all_option_values(ts.params, ts.target_critic, nxt, k_val)
+            new_option = next_option(
+                self.spec, option, terminate, values, k_next, self.agent.option_temperature
+            )
+            done = nxt.done > 0.5
+            start = first_option(self.spec, values, k_first, self.agent.option_temperature)
+            new_option = jnp.where(done, start, new_option)
 
         transition = {
             "obs": obs,
@@ -248,7 +251,8 @@ class Learner:
             "next_stage_values": sv2,
             "done": jnp.zeros_like(reward),  # no terminal states: truncation bootstraps
         }
-        rb = replay.insert(ts.replay, option, transition)
+        with jax.named_scope("replay_insert"):
+            rb = replay.insert(ts.replay, option, transition)
 
         potential = nxt.metrics["task_potential"]
         ep_return = ts.ep_return + task_reward
@@ -342,28 +346,36 @@ class Learner:
         """One gradient step of every option at once, each on its own batch (vmapped)."""
         cfg, n = self.agent, self.num_options
         k_sample, k_loss = jax.random.split(key)
-        batch = replay.sample(ts.replay, k_sample, cfg.batch_size)  # [N, B, ...]
+        with jax.named_scope("replay_sample"):
+            batch = replay.sample(ts.replay, k_sample, cfg.batch_size)  # [N, B, ...]
         ready = ts.replay.size >= max(cfg.batch_size, cfg.learning_starts)
         if self.axis:  # every shard updates, or none: the parameters stay replicated
             ready = jax.lax.pmin(ready.astype(jnp.int32), self.axis) > 0
         params_all, targets_all = ts.params, ts.target_critic
 
         def one(omega, own, opt_own, target_own, batch_o, key_o, ready_o):
-            grads, aux = jax.grad(self.option_loss, has_aux=True)(
-                own, omega, target_own, params_all, targets_all, batch_o, key_o
-            )
+            with jax.named_scope("losses"):
+                grads, aux = jax.grad(self.option_loss, has_aux=True)(
+                    own, omega, target_own, params_all, targets_all, batch_o, key_o
+                )
             if self.axis:
                 grads, aux = jax.lax.pmean((grads, aux), self.axis)
-            new_own, new_opt = {}, {}
-            for r in ROLES:
-                upd, new_opt[r] = self.tx.update(grads[r], opt_own[r])
-                lr = self.lr[r][omega]
-                new_own[r] = jax.tree.map(lambda p, u, lr=lr: p - lr * u, own[r], upd)
-            new_target = jax.tree.map(
-                lambda t, p: (1 - cfg.tau) * t + cfg.tau * p, target_own, new_own["critic"]
-            )
-            keep = lambda new, old: _where(ready_o, new, old)  # noqa: E731
-            return keep(new_own, own), keep(new_opt, opt_own), keep(new_target, target_own), aux
+            with jax.named_scope("optimizer"):
+                new_own, new_opt = {}, {}
+                for r in ROLES:
+                    upd, new_opt[r] = self.tx.update(grads[r], opt_own[r])
+                    lr = self.lr[r][omega]
+                    new_own[r] = jax.tree.map(lambda p, u, lr=lr: p - lr * u, own[r], upd)
+                new_target = jax.tree.map(
+                    lambda t, p: (1 - cfg.tau) * t + cfg.tau * p, target_own, new_own["critic"]
+                )
+                keep = lambda new, old: _where(ready_o, new, old)  # noqa: E731
+                return (
+                    keep(new_own, own),
+                    keep(new_opt, opt_own),
+                    keep(new_target, target_own),
+                    aux,
+                )
 
         params, opt_state, target, aux = jax.vmap(one)(
             jnp.arange(n),
@@ -386,10 +398,12 @@ class Learner:
 
     def step(self, ts: TrainState, t: jax.Array | None = None):
         rng, k_collect, k_update = jax.random.split(ts.rng, 3)
-        ts, stats = self.collect(ts.replace(rng=rng), k_collect, t)
+        with jax.named_scope("rollout"):
+            ts, stats = self.collect(ts.replace(rng=rng), k_collect, t)
 
         def grad_step(carry, k):
-            carry, aux = self.update(carry, k)
+            with jax.named_scope("update"):
+                carry, aux = self.update(carry, k)
             return carry, aux
 
         ts, aux = jax.lax.scan(
