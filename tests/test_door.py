@@ -65,22 +65,34 @@ def test_collision_geometry_is_primitive_and_filtered():
     assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "door_latch_joint") < 0
 
 
-def test_door_pose_is_state_and_the_frame_is_rigid(cpu):
-    """The sampled pose lives in qpos + mocap (one model for all envs); the weld holds the door
-    frame within microns under a 50 N pull on the handle while the hinge swings."""
+def test_door_pose_is_state_and_the_frame_is_fixed(cpu):
+    """The sampled pose is the door root's body_pos/quat, as in robosuite: the frame is a static
+    body (no root joints, no weld: nv = 7 arm + 6 finger + 1 hinge) and stays exactly in place
+    under a 50 N pull on the handle while the hinge swings. In MJX the pose travels in mjx.Data
+    (the mocap marker) and `posed_model` batches body_pos/quat alone."""
     m, d, ix = cpu.m, cpu.d, cpu.ix
+    assert m.nv == 14 and m.body_weldid[ix.door_root] == 0
+    assert mujoco.mjtEq.mjEQ_WELD not in set(m.eq_type)
     cpu.reset(DOOR_POS, DOOR_QUAT)
-    np.testing.assert_allclose(d.xpos[ix.door_root], DOOR_POS, atol=1e-9)
-    np.testing.assert_allclose(np.abs(d.xquat[ix.door_root] @ DOOR_QUAT), 1.0, atol=1e-9)
+    np.testing.assert_allclose(d.xpos[ix.door_root], DOOR_POS, atol=1e-12)
+    np.testing.assert_allclose(np.abs(d.xquat[ix.door_root] @ DOOR_QUAT), 1.0, atol=1e-12)
     normal = d.xmat[ix.latch_body].reshape(3, 3) @ np.array([0.0, -1.0, 0.0])
     d.xfrc_applied[ix.latch_body, :3] = 50.0 * normal
-    moved = 0.0
     for _ in range(200):
         mujoco.mj_step(m, d)
-        moved = max(moved, np.linalg.norm(d.xpos[ix.door_root] - DOOR_POS))
+        np.testing.assert_array_equal(d.xpos[ix.door_root], m.body_pos[ix.door_root])
     d.xfrc_applied[:] = 0.0
     assert d.qpos[ix.hinge_qpos] > 0.3  # the door swung open
-    assert moved < 1e-4, moved
+
+    env = Door()
+    poses = np.stack([DOOR_POS, DOOR_POS + np.array([0.02, -0.01, 0.0])])
+    data = set_door_pose(env.ix, jax.tree.map(lambda x: jnp.stack([x, x]), env._data0), poses,
+                         np.stack([DOOR_QUAT, DOOR_QUAT]))  # fmt: skip
+    body_pos = jax.vmap(lambda d: env.model_for(d).body_pos)(data)
+    np.testing.assert_allclose(body_pos[:, ix.door_root], poses, atol=1e-6)
+    xpos = jax.jit(jax.vmap(lambda d: mjx.kinematics(env.model_for(d), d).xpos))(data)
+    np.testing.assert_allclose(xpos[:, ix.door_root], poses, atol=1e-6)
+    assert not np.allclose(xpos[0, ix.door_body], xpos[1, ix.door_body])  # the panel follows
 
 
 def test_tree_barrier_changes_no_value(monkeypatch):
@@ -288,7 +300,7 @@ def test_mjx_rollout(batched, opened):
     data = data.replace(
         qpos=data.qpos.at[:, ix.arm_qpos].set(jnp.asarray(ARM_INIT_QPOS, data.qpos.dtype)),
     )
-    data = jax.vmap(lambda d: mjx.kinematics(env.mjx_model, d))(data)
+    data = jax.vmap(lambda d: mjx.kinematics(env.model_for(d), d))(data)
     posture = jnp.tile(jnp.asarray(ARM_INIT_QPOS, jnp.float32), (2, 1))
     state = s0.replace(data=data, info=dict(s0.info, posture=posture))
     actions, values, _ = opened
@@ -300,11 +312,9 @@ def test_mjx_rollout(batched, opened):
         mjx_values.append(np.asarray(state.info["stage_values"][0]))
         assert jax.tree.structure(state) == struct0
         assert not np.isnan(np.asarray(state.obs)).any()
-        # The weld holds each door at its own sampled pose. Under `fast`'s 5 solver iterations
-        # the pull against the hinge limit moves the root by up to 0.21 mm in MJX (the replay
-        # alone, with 12 contacts; 0.04 mm with 8), 2.7e-3 mm on CPU MuJoCo: 0.5 mm bounds both.
+        # Each door frame stays exactly at its own sampled pose (a static body, model.posed_model).
         door = np.asarray(state.data.xpos[:, ix.door_root])
-        np.testing.assert_allclose(door, np.asarray(state.data.mocap_pos[:, 0]), atol=5e-4)
+        np.testing.assert_allclose(door, np.asarray(state.data.mocap_pos[:, 0]), atol=1e-6)
         if t < 40:  # the approach: MJX tracks CPU MuJoCo on the same model
             np.testing.assert_allclose(mjx_values[-1], values[t + 1], rtol=0.02, atol=0.2)
     # The task is solvable in MJX: the replayed opener grasps and swings the door open.

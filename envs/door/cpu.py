@@ -119,7 +119,8 @@ class MjxStepDoor(CpuDoor):
         data0 = mjx.make_data(env.mjx_model)
 
         def step(state, action, posture):
-            d = mjx.kinematics(env.mjx_model, data0.replace(**state))  # the goal reads the eef
+            d = data0.replace(**state)
+            d = mjx.kinematics(env.model_for(d), d)  # the goal reads the eef
             d = env.physics_step(d, action, posture)
             contact = d._impl.contact  # the contacts MJX kept (the cap's), within margin or not
             within = jnp.sum(contact.dist < contact.includemargin)

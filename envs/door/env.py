@@ -27,7 +27,7 @@ from envs.base import Env, State, replace_config
 from envs.door import options as options_lib
 from envs.door import osc
 from envs.door import task as task_lib
-from envs.door.model import ModelIndex, load_model, physics_config
+from envs.door.model import ModelIndex, load_model, physics_config, posed_model
 from envs.door.observation import OBS_LAYOUT, GraspGeometry, observe, task_state
 from envs.door.reset import ResetConfig, initial_data
 
@@ -110,7 +110,7 @@ class Door(Env):
     def physics_step(self, d: mjx.Data, action: jax.Array, posture: jax.Array) -> mjx.Data:
         """One action: OSC goal once, then `n_substeps` x (kinematics, OSC torques, step)."""
         ix = self.ix
-        m = self.mjx_model
+        m = self.model_for(d)
         action = jnp.clip(action, -1.0, 1.0)
         eef_rot = d.site_xmat[ix.eef_site].reshape(3, 3)
         goal = osc.set_goal(self.osc, action[:6], d.site_xpos[ix.eef_site], eef_rot, self._base_rot)
@@ -143,9 +143,9 @@ class Door(Env):
         return mjx.kinematics(m, d)
 
     def model_for(self, d: mjx.Data) -> mjx.Model:
-        """The MJX model, shared by every env: the door pose lives in `d` (see model.py)."""
-        del d
-        return self.mjx_model
+        """The MJX model with the door where `d` placed it (model.posed_model: under vmap, only
+        body_pos and body_quat are batched)."""
+        return posed_model(self.mjx_model, self.ix, d)
 
     # --- readouts of one mjx.Data -----------------------------------------------------------
 

@@ -15,13 +15,13 @@ Changes for MJX (each one is listed in docs/door.md):
 - contacts are restricted by contype/conaffinity bits to the pairs that matter: hand and fingers
   with handle and door panel, arm links 2-6 with the panel, and (latch only) the latch with the
   door frame. Nothing else collides (table, floor, base, shoulder, finger-finger);
-- the door's sampled pose (robosuite's placement: x, y, yaw) is per-env state, never a model
-  field, so one mjx.Model serves a whole batch: the door's root body has three joints
-  (`door_x`, `door_y` slides, `door_yaw` hinge about z) whose qpos is set at reset, and a stiff
-  weld equality holds it to an empty mocap body `door_pose` whose `mocap_pos/quat` (in
-  mjx.Data) are set to the same pose (`set_door_pose`). MJX does not carry mocap poses to child
-  bodies, so the door cannot be the mocap body itself; robosuite's DoorObject(friction=0,
-  damping=0.1) hinge;
+- the door's sampled pose (robosuite's placement: x, y, yaw) is per-env state: it is kept in
+  mjx.Data as the `mocap_pos/quat` of an empty mocap body `door_pose` (`set_door_pose`), and
+  `posed_model` writes it into `body_pos/quat` of the door's root, a static body as in
+  robosuite, inside the batched step; so the shared mjx.Model gets a batch axis on those two
+  fields alone, and the door frame is exactly where it was placed (no joints, no weld). MJX
+  does not carry mocap poses to child bodies, so the door cannot be the mocap body itself;
+  robosuite's DoorObject(friction=0, damping=0.1) hinge;
 - fluid density/viscosity 0, no sensors, file textures replaced by flat colours.
 
 `export_model(folder)` writes the compiled scene as a self-contained folder (XML + the meshes
@@ -55,13 +55,6 @@ BASE_POS = (-0.56, 0.0, 0.912)
 TABLE_OFFSET = (-0.2, -0.35, 0.8)
 TABLE_FULL_SIZE = (0.8, 0.3, 0.05)
 DOOR_Z = TABLE_OFFSET[2] + 0.3  # robosuite's placement: the door's bottom site at -0.3 on the table
-DOOR_JOINTS = tuple(f"door_{n}" for n in ("x", "y", "yaw"))
-# The weld holding the door root to its pose marker: the stiffest safe time constant (MuJoCo
-# clamps to 2 timesteps of the "fast" physics) and impedance 0.99; the root joints get armature so
-# that arm pushes barely move the door (measured in docs/door.md).
-DOOR_WELD_SOLREF = (0.01, 1.0)
-DOOR_WELD_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
-DOOR_ROOT_ARMATURE = 10.0
 
 # contype/conaffinity bits: geoms with contype HAND / ARM / LATCH touch geoms whose conaffinity
 # has that bit; nothing has both, so robot-robot and door-door pairs never form.
@@ -279,19 +272,7 @@ def compose(latch: bool = False, assets: str | None = None) -> mujoco.MjSpec:
     spec.attach(arm, prefix=ROBOT, frame=base)
 
     spec.worldbody.add_body(name=f"{DOOR}pose", mocap=True, pos=[0, 0, DOOR_Z])
-    root = spec.worldbody.add_body(name=f"{DOOR}root", pos=[0, 0, DOOR_Z])
-    for name, kind, axis in zip(
-        DOOR_JOINTS,
-        (mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_SLIDE, mujoco.mjtJoint.mjJNT_HINGE),
-        ([1, 0, 0], [0, 1, 0], [0, 0, 1]),
-        strict=True,
-    ):
-        root.add_joint(name=name, type=kind, axis=axis, armature=DOOR_ROOT_ARMATURE)
-    spec.add_equality(
-        name=f"{DOOR}weld", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-        name1=f"{DOOR}root", name2=f"{DOOR}pose", data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1],
-        solref=DOOR_WELD_SOLREF, solimp=DOOR_WELD_SOLIMP,
-    )  # fmt: skip
+    root = spec.worldbody.add_body(name=f"{DOOR}root", pos=[0, 0, DOOR_Z])  # static: posed_model
     spec.attach(_door(assets, latch), prefix=DOOR, frame=root.add_frame())
     _fit_capsules(spec)
     return spec
@@ -392,9 +373,7 @@ class ModelIndex:
     arm_actuators: np.ndarray
     gripper_actuators: np.ndarray
     hinge_qpos: int
-    door_root: int
-    door_qpos: np.ndarray  # x, y, yaw of the door's root (the sampled pose)
-    door_dof: np.ndarray
+    door_root: int  # a static body: its pose is model.body_pos/quat (`posed_model`)
     eef_site: int
     handle_site: int
     door_body: int
@@ -417,7 +396,6 @@ class ModelIndex:
 
         arm = [jid(n) for n in ARM_JOINTS]
         grip = [jid(n) for n in GRIPPER_JOINTS]
-        door = [jid(n) for n in DOOR_JOINTS]
         return cls(
             arm_qpos=m.jnt_qposadr[arm].copy(),
             arm_dof=m.jnt_dofadr[arm].copy(),
@@ -427,8 +405,6 @@ class ModelIndex:
             gripper_actuators=np.array([aid(f"{GRIPPER}{f}") for f in FINGERS]),
             hinge_qpos=int(m.jnt_qposadr[jid(f"{DOOR}hinge")]),
             door_root=bid(f"{DOOR}root"),
-            door_qpos=m.jnt_qposadr[door].copy(),
-            door_dof=m.jnt_dofadr[door].copy(),
             eef_site=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{GRIPPER}grip_site"),
             handle_site=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{DOOR}handle"),
             door_body=bid(f"{DOOR}door"),
@@ -440,36 +416,38 @@ class ModelIndex:
         )
 
 
-def door_yaw(quat):
-    """The yaw of a pure z rotation wxyz (robosuite's door placement); works on numpy and jnp."""
-    import jax.numpy as jnp
-
-    return 2.0 * jnp.arctan2(quat[..., 3], quat[..., 0])
-
-
 def set_door_pose(ix: ModelIndex, d, pos, quat):
-    """`d` (mjx.Data, or a batch of them) with the door at pos [3], quat [4] (wxyz, a yaw about z;
-    pos[2] must be DOOR_Z): the root joints' qpos and the weld's mocap marker. Kinematics are not
-    recomputed."""
+    """`d` (mjx.Data, or a batch of them) with the door's pose marker at pos [3], quat [4] (wxyz,
+    a yaw about z; pos[2] must be DOOR_Z). Kinematics are not recomputed: run them on
+    `posed_model(m, ix, d)`."""
     import jax.numpy as jnp
 
     pos, quat = jnp.asarray(pos), jnp.asarray(quat)
-    pose = jnp.stack([pos[..., 0], pos[..., 1], door_yaw(quat)], -1)
     return d.replace(
-        qpos=d.qpos.at[..., ix.door_qpos].set(pose.astype(d.qpos.dtype)),
         mocap_pos=d.mocap_pos.at[..., 0, :].set(pos.astype(d.mocap_pos.dtype)),
         mocap_quat=d.mocap_quat.at[..., 0, :].set(quat.astype(d.mocap_quat.dtype)),
     )
 
 
+def posed_model(m, ix: ModelIndex, d):
+    """The mjx.Model with the door's root at the pose `d` carries (`set_door_pose`), as
+    robosuite writes its sampled placement into the model. Called on one env's `d` inside the
+    batched step, it batches `body_pos` and `body_quat` only; every other field stays shared."""
+    root = ix.door_root
+    return m.replace(
+        body_pos=m.body_pos.at[root].set(d.mocap_pos[0].astype(m.body_pos.dtype)),
+        body_quat=m.body_quat.at[root].set(d.mocap_quat[0].astype(m.body_quat.dtype)),
+    )
+
+
 def set_door_pose_mujoco(m: mujoco.MjModel, d: mujoco.MjData, ix: ModelIndex, pos, quat):
-    """CPU MuJoCo: the door's root joints and its pose marker at pos, quat (robosuite's reset)."""
+    """CPU MuJoCo: the door's root at pos, quat in `m` (robosuite's reset; `m` belongs to this
+    one env) and the pose marker in `d` at the same pose."""
     pos, quat = np.asarray(pos, np.float64), np.asarray(quat, np.float64)
     if abs(pos[2] - DOOR_Z) > 1e-6 or np.abs(quat[1:3]).max() > 1e-6:
         raise ValueError(f"the door pose must be at z = {DOOR_Z} with a yaw only: {pos}, {quat}")
     d.mocap_pos[0], d.mocap_quat[0] = pos, quat
-    d.qpos[ix.door_qpos] = pos[0], pos[1], 2.0 * np.arctan2(quat[3], quat[0])
-    d.qvel[ix.door_dof] = 0.0
+    m.body_pos[ix.door_root], m.body_quat[ix.door_root] = pos, quat
 
 
 def main(argv=None) -> None:

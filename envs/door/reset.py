@@ -2,9 +2,9 @@
 
 - Door (robosuite Door._load_model's UniformRandomSampler, reference = table offset
   (-0.2, -0.35, 0.8), on top: z = 0.8 + 0.3 for the door's bottom site at -0.3): x offset
-  U(0.07, 0.09), y offset U(-0.01, 0.01), yaw U(-π/2 - 0.25, -π/2) about z. It is written to the
-  door's root joints and to the weld's pose marker (mocap), both in mjx.Data (model.set_door_pose),
-  so the model stays the same for every env.
+  U(0.07, 0.09), y offset U(-0.01, 0.01), yaw U(-π/2 - 0.25, -π/2) about z. It is written to
+  the door's pose marker (mocap) in mjx.Data (model.set_door_pose), which `model.posed_model`
+  turns into the door root's body_pos/quat inside the step.
 - Arm: Jaco's init_qpos + N(0, 0.02²) per joint (initialization_noise "default": magnitude
   0.02, gaussian); gripper joints at the gripper's init_qpos; velocities 0. The finger command
   starts at 0 (robosuite's gripper current_action = 0, i.e. ctrl at the middle of 0..1.51).
@@ -21,7 +21,14 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from envs.door.model import ARM_INIT_QPOS, DOOR_Z, GRIPPER_INIT_QPOS, TABLE_OFFSET, set_door_pose
+from envs.door.model import (
+    ARM_INIT_QPOS,
+    DOOR_Z,
+    GRIPPER_INIT_QPOS,
+    TABLE_OFFSET,
+    posed_model,
+    set_door_pose,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,7 +37,7 @@ class ResetConfig:
     x_range: tuple[float, float] = (0.07, 0.09)
     y_range: tuple[float, float] = (-0.01, 0.01)
     yaw_range: tuple[float, float] = (-np.pi / 2 - 0.25, -np.pi / 2)
-    door_z: float = DOOR_Z  # fixed: the door's root has no z joint
+    door_z: float = DOOR_Z  # fixed: robosuite samples x, y and yaw only
 
 
 def sample_door_pose(cfg: ResetConfig, key: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -56,4 +63,4 @@ def initial_data(ix, cfg: ResetConfig, m: mjx.Model, data0: mjx.Data, key: jax.A
         ctrl=ctrl.astype(data0.ctrl.dtype),
     )
     d = set_door_pose(ix, d, door_pos, door_quat)
-    return mjx.kinematics(m, d), arm.astype(jnp.float32)
+    return mjx.kinematics(posed_model(m, ix, d), d), arm.astype(jnp.float32)
