@@ -58,7 +58,7 @@ def _time_osc(env, data, repeats: int) -> None:
     inv / pinv (`osc.ROBOSUITE_INVERSES`), each with the `arm_state` it reads."""
     from envs.door import osc
 
-    m, ix = env.mjx_model, env.ix
+    ix = env.ix
     goal_pos, goal_rot = data.site_xpos[:, ix.eef_site], data.site_xmat[:, ix.eef_site]
     posture = data.qpos[:, jnp.asarray(ix.arm_qpos)]
     lo, hi = env._torque_low, env._torque_high
@@ -68,7 +68,7 @@ def _time_osc(env, data, repeats: int) -> None:
     ):
 
         def one(d, gp, gr, q, inv=inv):
-            s = osc.arm_state(m, d, ix)
+            s = osc.arm_state(env.model_for(d), d, ix)
             return osc.torques(env.osc, s, gp, gr.reshape(3, 3), q, lo, hi, inverses=inv)
 
         f = jax.jit(jax.vmap(one))
@@ -93,7 +93,8 @@ def main():
 
 def _breakdown(env, a) -> None:
     benv = BatchedEnv(env, a.num_envs)
-    m = env.mjx_model
+    # Each env's own model: the door's pose is a model field (envs/door/model.py: posed_model).
+    model = getattr(env, "model_for", lambda d: env.mjx_model)
 
     start = jax.jit(benv.reset)(jax.random.PRNGKey(0))
     rollout = jax.jit(lambda s, k: random_rollout(benv, s, k, a.warm_steps))
@@ -104,7 +105,7 @@ def _breakdown(env, a) -> None:
     print(f"{'stage':>18} {'ms':>9} {'share':>7}")
     rows, total = [], 0.0
     for name, fn in STAGES:
-        f = jax.jit(jax.vmap(lambda x, fn=fn: fn(m, x)))
+        f = jax.jit(jax.vmap(lambda x, fn=fn: fn(model(x), x)))
         dt = _time(f, d, a.repeats)
         rows.append((name, dt))
         total += dt
@@ -112,7 +113,7 @@ def _breakdown(env, a) -> None:
     for name, dt in rows:
         print(f"{name:>18} {dt * 1e3:>9.3f} {dt / total:>7.1%}")
     print(f"{'sum of stages':>18} {total * 1e3:>9.3f}")
-    step = jax.jit(jax.vmap(lambda x: forward.step(m, x)))
+    step = jax.jit(jax.vmap(lambda x: forward.step(model(x), x)))
     print(f"{'mjx.step':>18} {_time(step, state.data, a.repeats) * 1e3:>9.3f}")
     if a.env == "door":  # the OSC runs at every substep: its inverses, timed apart
         _time_osc(env, state.data, a.repeats)
