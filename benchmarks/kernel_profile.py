@@ -10,7 +10,8 @@ gives that instruction's JAX op name, whose path holds the learner's named scope
 `act`, `env_step`, `terminate`, `replay_insert`, `update`, `replay_sample`, `losses`,
 `optimizer`; see `seqsoac_jax/train.py`). Prints milliseconds of device time per vectorised step
 by scope path and the costliest kernels, and writes DIR/<agent>.json.gz (every kernel: name, HLO
-instruction, op name, count, total ns) and DIR/<agent>.hlo.txt.gz for later reading. Nothing goes
+instruction, op name, count, total ns) and DIR/<agent>.tgz (the raw trace and the program's HLO
+text) for later reading. Nothing goes
 to results.jsonl: these are diagnoses, not figures.
 
 Only a GPU trace has device planes; on a CPU the script says so and stops after the timing.
@@ -24,6 +25,7 @@ import gzip
 import json
 import os
 import re
+import tarfile
 import tempfile
 import time
 from collections import defaultdict
@@ -160,11 +162,17 @@ def profile_agent(env, env_name, agent_name, a) -> None:
         f"({steps * a.num_envs / wall:,.0f} env steps/s)",
         flush=True,
     )
+    hlo = compiled.as_text()
+    if a.out:  # the raw trace and the HLO text too, for reading elsewhere
+        os.makedirs(a.out, exist_ok=True)
+        with open(os.path.join(trace_dir, "program.hlo.txt"), "w") as f:
+            f.write(hlo)
+        with tarfile.open(os.path.join(a.out, f"{agent_name}.tgz"), "w:gz") as tar:
+            tar.add(trace_dir, arcname=agent_name)
     events = device_kernels(trace_dir)
     if not events:
         print(f"{agent_name}: the trace has no device planes (a CPU run): nothing to attribute")
         return
-    hlo = compiled.as_text()
     s = summarize(events, op_names(hlo), steps, a.top)
     print(
         f"{agent_name}: {s['device_ms_per_step']:.2f} ms of kernels per vectorised step, "
@@ -179,11 +187,8 @@ def profile_agent(env, env_name, agent_name, a) -> None:
             f"{r['kernel'][:60]}  [{r['op_name'][-70:]}]"
         )
     if a.out:
-        os.makedirs(a.out, exist_ok=True)
         with gzip.open(os.path.join(a.out, f"{agent_name}.json.gz"), "wt") as f:
             json.dump({k: v for k, v in s.items() if k != "top"}, f)
-        with gzip.open(os.path.join(a.out, f"{agent_name}.hlo.txt.gz"), "wt") as f:
-            f.write(hlo)
 
 
 def main(argv: list[str] | None = None) -> None:
