@@ -169,7 +169,11 @@ def profile_agent(env, env_name, agent_name, a) -> None:
             f.write(hlo)
         with tarfile.open(os.path.join(a.out, f"{agent_name}.tgz"), "w:gz") as tar:
             tar.add(trace_dir, arcname=agent_name)
-    events = device_kernels(trace_dir)
+    try:
+        events = device_kernels(trace_dir)
+    except Exception as e:  # the archive above still holds the trace
+        print(f"{agent_name}: could not read the trace ({type(e).__name__}: {e})")
+        return
     if not events:
         print(f"{agent_name}: the trace has no device planes (a CPU run): nothing to attribute")
         return
