@@ -35,10 +35,7 @@ import jax.numpy as jnp
 
 import envs
 from benchmarks.record import device_name
-from seqsoac_jax import distributed
-from seqsoac_jax.config import TrainConfig
-from seqsoac_jax.presets import preset
-from seqsoac_jax.train import Learner
+from benchmarks.train_throughput import compiled_chunk
 
 SCOPES = (
     "rollout",
@@ -133,20 +130,11 @@ def summarize(events: list[dict], names: dict[str, str], steps: int, top: int) -
 
 
 def profile_agent(env, env_name, agent_name, a) -> None:
-    agent = preset(
-        env_name,
-        a.preset if env_name != "switches" else "fast",
-        agent_name,
-        batch_size=a.batch_size,
-        buffer_size=max(a.batch_size, 4 * a.num_envs * a.chunk_steps, 100_000),
-        learning_starts=0,
-        updates_per_step=1,
+    preset_name = a.preset if env_name != "switches" else "fast"
+    ts, compiled, compile_s = compiled_chunk(
+        env, env_name, agent_name, a.num_envs, a.batch_size, a.chunk_steps, preset_name
     )
-    learner = Learner(env, agent, TrainConfig(num_envs=a.num_envs, chunk_steps=a.chunk_steps))
-    t0 = time.time()
-    ts = distributed.init_fn(learner)(jax.random.split(jax.random.PRNGKey(0), 1))
-    compiled = distributed.chunk_fn(learner).lower(ts, jnp.int32(0)).compile()
-    print(f"{agent_name}: compiled in {time.time() - t0:.0f} s", flush=True)
+    print(f"{agent_name}: compiled in {compile_s:.0f} s", flush=True)
     ts, _ = compiled(ts, jnp.int32(0))  # warm-up: fills the buffers so every option updates
     jax.block_until_ready(ts)
     trace_dir = tempfile.mkdtemp(prefix="trace_")

@@ -27,7 +27,10 @@ from seqsoac_jax.presets import preset
 from seqsoac_jax.train import Learner
 
 
-def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks, preset_name):
+def compiled_chunk(env, env_name, agent_name, num_envs, batch, chunk_steps, preset_name):
+    """(fresh state, compiled chunk, compile seconds) of the issue's setting: one gradient step
+    per option per vectorised step at `batch`, learning from the first step, and the same program
+    the experiment commands run ([devices = 1, seeds = 1] state)."""
     agent = preset(
         env_name,
         preset_name,
@@ -38,11 +41,16 @@ def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks
         updates_per_step=1,
     )
     learner = Learner(env, agent, TrainConfig(num_envs=num_envs, chunk_steps=chunk_steps))
-    # The same program the experiment commands run: [devices = 1, seeds = 1] state, donated.
     t0 = time.time()
     ts = distributed.init_fn(learner)(jax.random.split(jax.random.PRNGKey(0), 1))
     compiled = distributed.chunk_fn(learner).lower(ts, jnp.int32(0)).compile()
-    compile_s = time.time() - t0
+    return ts, compiled, time.time() - t0
+
+
+def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks, preset_name):
+    ts, compiled, compile_s = compiled_chunk(
+        env, env_name, agent_name, num_envs, batch, chunk_steps, preset_name
+    )
     ts, m = compiled(ts, jnp.int32(0))  # warm-up (fills the buffers so every option updates)
     jax.block_until_ready(ts)
     t = time.time()
