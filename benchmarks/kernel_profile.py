@@ -11,15 +11,13 @@ gives that instruction's JAX op name, whose path holds the learner's named scope
 `optimizer`; see `seqsoac_jax/train.py`). Prints milliseconds of device time per vectorised step
 by scope path and the costliest kernels, and writes DIR/<agent>.json.gz (every kernel: name, HLO
 instruction, op name, count, total ns) and DIR/<agent>.tgz (the raw trace and the program's HLO
-text) for later reading. Nothing goes
-to results.jsonl: these are diagnoses, not figures.
+text) for later reading. Nothing goes to results.jsonl: these are diagnoses, not figures.
 
 Only a GPU trace has device planes; on a CPU the script says so and stops after the timing.
 """
 
 from __future__ import annotations
 
-import argparse
 import glob
 import gzip
 import json
@@ -34,6 +32,7 @@ import jax
 import jax.numpy as jnp
 
 import envs
+from benchmarks.learner_breakdown import learner_arguments
 from benchmarks.record import device_name
 from benchmarks.train_throughput import compiled_chunk
 
@@ -137,7 +136,11 @@ def profile_agent(env, env_name, agent_name, a) -> None:
     print(f"{agent_name}: compiled in {compile_s:.0f} s", flush=True)
     ts, _ = compiled(ts, jnp.int32(0))  # warm-up: fills the buffers so every option updates
     jax.block_until_ready(ts)
-    trace_dir = tempfile.mkdtemp(prefix="trace_")
+    with tempfile.TemporaryDirectory(prefix="trace_") as trace_dir:
+        _trace_and_report(compiled, ts, trace_dir, agent_name, a)
+
+
+def _trace_and_report(compiled, ts, trace_dir, agent_name, a) -> None:
     start = time.perf_counter()
     with jax.profiler.trace(trace_dir):
         for c in range(1, a.chunks + 1):
@@ -184,13 +187,7 @@ def profile_agent(env, env_name, agent_name, a) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--env", default="bring_ball", choices=sorted(envs.REGISTRY))
-    p.add_argument("--physics", default="fast")
-    p.add_argument("--models", default=None, help="exported models (envs.make_simulated)")
-    p.add_argument("--num-envs", type=int, default=4096)
-    p.add_argument("--batch-size", type=int, default=4096)
-    p.add_argument("--agents", nargs="+", default=["options-chain", "sac"])
+    p = learner_arguments(__doc__.splitlines()[0])
     p.add_argument("--chunk-steps", type=int, default=50)
     p.add_argument("--chunks", type=int, default=2)
     p.add_argument("--preset", default="thesis")

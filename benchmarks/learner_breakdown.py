@@ -70,14 +70,20 @@ def breakdown(learner: Learner, steps: int) -> dict[str, float]:
     }
 
 
-def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def learner_arguments(description: str) -> argparse.ArgumentParser:
+    """The arguments the learner diagnostics share: env, physics, models, envs, batch, agents."""
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--env", default="bring_ball", choices=sorted(envs.REGISTRY))
     p.add_argument("--physics", default="fast")
     p.add_argument("--models", default=None, help="exported models (envs.make_simulated)")
     p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--batch-size", type=int, default=4096)
     p.add_argument("--agents", nargs="+", default=["options-chain", "sac"])
+    return p
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = learner_arguments(__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=20, help="vectorised steps per timed scan")
     p.add_argument("--preset", default="fast")
     args = p.parse_args(argv)

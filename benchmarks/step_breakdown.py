@@ -93,8 +93,7 @@ def main():
 
 def _breakdown(env, a) -> None:
     benv = BatchedEnv(env, a.num_envs)
-    # Each env's own model: the door's pose is a model field (envs/door/model.py: posed_model).
-    model = getattr(env, "model_for", lambda d: env.mjx_model)
+    model = env.model_for  # each env's own model (the door's pose is a model field)
 
     start = jax.jit(benv.reset)(jax.random.PRNGKey(0))
     rollout = jax.jit(lambda s, k: random_rollout(benv, s, k, a.warm_steps))

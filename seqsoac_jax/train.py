@@ -370,12 +370,8 @@ class Learner:
                     lambda t, p: (1 - cfg.tau) * t + cfg.tau * p, target_own, new_own["critic"]
                 )
                 keep = lambda new, old: _where(ready_o, new, old)  # noqa: E731
-                return (
-                    keep(new_own, own),
-                    keep(new_opt, opt_own),
-                    keep(new_target, target_own),
-                    aux,
-                )
+                out = keep(new_own, own), keep(new_opt, opt_own), keep(new_target, target_own)
+            return (*out, aux)
 
         params, opt_state, target, aux = jax.vmap(one)(
             jnp.arange(n),

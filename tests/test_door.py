@@ -86,8 +86,8 @@ def test_door_pose_is_state_and_the_frame_is_fixed(cpu):
 
     env = Door()
     poses = np.stack([DOOR_POS, DOOR_POS + np.array([0.02, -0.01, 0.0])])
-    data = set_door_pose(env.ix, jax.tree.map(lambda x: jnp.stack([x, x]), env._data0), poses,
-                         np.stack([DOOR_QUAT, DOOR_QUAT]))  # fmt: skip
+    both = jax.tree.map(lambda x: jnp.stack([x, x]), env._data0)
+    data = set_door_pose(both, poses, np.stack([DOOR_QUAT, DOOR_QUAT]))
     body_pos = jax.vmap(lambda d: env.model_for(d).body_pos)(data)
     np.testing.assert_allclose(body_pos[:, ix.door_root], poses, atol=1e-6)
     xpos = jax.jit(jax.vmap(lambda d: mjx.kinematics(env.model_for(d), d).xpos))(data)
@@ -296,7 +296,7 @@ def test_mjx_rollout(batched, opened):
 
     # env 0 replays the CPU opener's first actions from the same (noise-free) initial state
     ix, data = env.ix, s0.data
-    data = set_door_pose(ix, data, DOOR_POS, DOOR_QUAT)
+    data = set_door_pose(data, DOOR_POS, DOOR_QUAT)
     data = data.replace(
         qpos=data.qpos.at[:, ix.arm_qpos].set(jnp.asarray(ARM_INIT_QPOS, data.qpos.dtype)),
     )

@@ -116,6 +116,11 @@ class BringBall(Env):
             metrics=metrics, info=info,
         )  # fmt: skip
 
+    def model_for(self, d: mjx.Data) -> mjx.Model:
+        """The MJX model every env shares (the target's pose lives in `d`'s mocap fields)."""
+        del d
+        return self.mjx_model
+
     # --- readouts of one mjx.Data -----------------------------------------------------------
 
     def task_state(self, data) -> dict[str, jax.Array]:

@@ -416,7 +416,7 @@ class ModelIndex:
         )
 
 
-def set_door_pose(ix: ModelIndex, d, pos, quat):
+def set_door_pose(d, pos, quat):
     """`d` (mjx.Data, or a batch of them) with the door's pose marker at pos [3], quat [4] (wxyz,
     a yaw about z; pos[2] must be DOOR_Z). Kinematics are not recomputed: run them on
     `posed_model(m, ix, d)`."""

@@ -62,5 +62,5 @@ def initial_data(ix, cfg: ResetConfig, m: mjx.Model, data0: mjx.Data, key: jax.A
         qvel=jnp.zeros_like(data0.qvel),
         ctrl=ctrl.astype(data0.ctrl.dtype),
     )
-    d = set_door_pose(ix, d, door_pos, door_quat)
+    d = set_door_pose(d, door_pos, door_quat)
     return mjx.kinematics(posed_model(m, ix, d), d), arm.astype(jnp.float32)
