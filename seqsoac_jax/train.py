@@ -292,12 +292,20 @@ class Learner:
         s, sv, a = batch["obs"], batch["stage_values"], batch["action"]
         s2, sv2 = batch["next_obs"], batch["next_stage_values"]
         frozen_actor = jax.lax.stop_gradient(own["actor"])
-        v_own, _, _ = self.option_value(frozen_actor, target_own, omega, s2, sv2, k_own)
 
         if self.spec.execution == "options-chain":
+            # Q(s', ω) and Q(s', ω') as one batched evaluation over the pair: half the launches.
             nxt = chain_next(omega, n)
-            v_next, _, _ = self.option_value(
-                _index(params_all["actor"], nxt), _index(targets_all, nxt), nxt, s2, sv2, k_next
+            pair = lambda own_x, all_x: jax.tree.map(  # noqa: E731
+                lambda o, x: jnp.stack([o, x[nxt]]), own_x, all_x
+            )
+            v_own, v_next = jax.vmap(
+                lambda p, c, k, kk: self.option_value(p, c, k, s2, sv2, kk)[0]
+            )(
+                pair(frozen_actor, params_all["actor"]),
+                pair(target_own, targets_all),
+                jnp.stack([omega, nxt]),
+                jnp.stack([k_own, k_next]),
             )
         elif self.spec.execution == "option-critic":
             keys = jax.random.split(k_next, n)
@@ -308,6 +316,7 @@ class Learner:
             v_next = jnp.sum(probs * vals, axis=0)  # V_Ω(s')
             v_own = vals[omega]  # the same sample as inside V_Ω: a lower-variance advantage
         else:
+            v_own, _, _ = self.option_value(frozen_actor, target_own, omega, s2, sv2, k_own)
             v_next = v_own
 
         if self.spec.terminates:
