@@ -111,7 +111,8 @@ class Learner:
         tx = [optax.scale_by_adam()]
         if agent.max_grad_norm:
             tx.insert(0, optax.clip_by_global_norm(agent.max_grad_norm))
-        self.tx = optax.chain(*tx)
+        # Each role's Adam on one flat vector: a few fused kernels, not a few per layer.
+        self.tx = optax.flatten(optax.chain(*tx))
         self.count_xi = env.count_xi
         self.num_cells = env.count_bins.num_cells if self.spec.bonus_option is not None else 1
         self.trace_count = 0  # how many times the chunk was traced (tests: one program per run)
