@@ -192,6 +192,45 @@ def test_osc_torques_equal_robosuites_inverses_on_fixture_states(cpu):
     np.testing.assert_allclose(law(*args), ref(*args), rtol=1e-3, atol=1e-3)
 
 
+# An arm configuration a training run reached (the arm stretched out: joints 4 and 6 at π, its
+# task-space inertia J M⁻¹ Jᵀ singular to float32), where the controller's floored inverse once
+# gave erratic torques and NaN, and the action it was then given.
+SINGULAR_ARM_QPOS = np.array([4.4334497, 5.463263, 6.2633142, 3.1400363, 6.2856345, 3.1393948, 6.28355])
+SINGULAR_ACTION = np.array([0.99883324, -0.9883826, 0.984832, 0.82211936, 0.98721004, 0.9995241])
+
+
+def test_osc_torques_stay_finite_and_steady_at_a_singularity(cpu):
+    """Within 1e-3 rad of the singular configuration the torques are finite and move little,
+    as float32's pinv's do (with the former pivot floor, 1e-7: NaN in ~1 % of the states and
+    torques that jumped by the actuators' whole range)."""
+    m, d, ix = cpu.m, cpu.d, cpu.ix
+    rng = np.random.default_rng(0)
+    states, goals = [], []
+    for _ in range(128):
+        mujoco.mj_resetData(m, d)
+        set_door_pose_mujoco(m, d, ix, DOOR_POS, DOOR_QUAT)
+        d.qpos[ix.arm_qpos] = SINGULAR_ARM_QPOS + 1e-3 * rng.normal(size=7)
+        mujoco.mj_forward(m, d)
+        states.append(osc.arm_state_mujoco(m, d, ix))
+        rot = d.site_xmat[ix.eef_site].reshape(3, 3)
+        goals.append(cpu._goal(SINGULAR_ACTION, d.site_xpos[ix.eef_site], rot))
+    s = jax.tree.map(lambda *x: jnp.asarray(np.stack(x), jnp.float32), *states)
+    g_pos, g_rot = (jnp.stack([g[k] for g in goals]) for k in (0, 1))
+    posture = jnp.broadcast_to(jnp.asarray(cpu.posture, jnp.float32), (128, 7))
+    jac = np.concatenate([s.jac_pos[0], s.jac_rot[0]])
+    eig = np.linalg.eigvalsh(jac @ np.linalg.inv(np.asarray(s.mass[0], np.float64)) @ jac.T)
+    assert eig[0] < 1e-6 * eig[-1]  # the state is singular indeed
+    low, high = jnp.asarray(cpu.low), jnp.asarray(cpu.high)
+    law = jax.jit(jax.vmap(osc.torques, in_axes=(None, 0, 0, 0, 0, None, None)), static_argnums=0)
+    robosuite = functools.partial(osc.torques, inverses=osc.ROBOSUITE_INVERSES)
+    ref = jax.jit(jax.vmap(robosuite, in_axes=(None, 0, 0, 0, 0, None, None)), static_argnums=0)
+    tau = np.asarray(law(cpu.osc_cfg, s, g_pos, g_rot, posture, low, high))
+    tau_ref = np.asarray(ref(cpu.osc_cfg, s, g_pos, g_rot, posture, low, high))
+    assert np.isfinite(tau).all()
+    assert tau.std(axis=0).max() < 3.0, tau.std(axis=0)  # ranges ±30.5 and ±6.8 N·m; 1e-7: 30
+    assert np.abs(tau - tau_ref).mean() < 1.0
+
+
 def test_osc_holds_and_moves(cpu):
     cpu.reset(DOOR_POS, DOOR_QUAT)
     e0 = cpu.d.site_xpos[cpu.ix.eef_site].copy()

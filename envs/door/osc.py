@@ -86,9 +86,24 @@ def _pinv(a: jax.Array) -> jax.Array:
     return jnp.linalg.pinv(a, hermitian=True)
 
 
+# The relative pivot floor of the task-space inertias' inverse. At a kinematic singularity (the
+# arm stretched out, joints 4 and 6 at π) J M⁻¹ Jᵀ loses rank: its smallest eigenvalue falls to
+# float32's rounding noise (1e-8 of the largest), robosuite's float64 pinv still inverts it, and
+# a float32 Cholesky floored at that noise level (1e-7) turned the noise into torques that flip
+# sign between physics steps and, in about 1 % of nearby states, into NaN (a training run's door
+# went NaN so: tests/test_door.py replays that state). Floored at 1e-3 the torques there are
+# finite and steady and agree with float32's pinv; every fixture state's smallest pivot ratio
+# is above 0.13, so away from singularities nothing changes.
+TASK_INERTIA_FLOOR = 1e-3
+
+
+def _task_inertia_inverse(a: jax.Array) -> jax.Array:
+    return spd_inverse(a, TASK_INERTIA_FLOOR)
+
+
 # (inverse of M, inverse of a task-space inertia): ours, and robosuite's own (inv, pinv). All four
 # matrices are symmetric positive definite away from singularities, where the two agree.
-UNROLLED_INVERSES = (spd_inverse, spd_inverse)
+UNROLLED_INVERSES = (spd_inverse, _task_inertia_inverse)
 ROBOSUITE_INVERSES = (jnp.linalg.inv, _pinv)
 
 
