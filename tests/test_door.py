@@ -195,7 +195,9 @@ def test_osc_torques_equal_robosuites_inverses_on_fixture_states(cpu):
 # An arm configuration a training run reached (the arm stretched out: joints 4 and 6 at π, its
 # task-space inertia J M⁻¹ Jᵀ singular to float32), where the controller's floored inverse once
 # gave erratic torques and NaN, and the action it was then given.
-SINGULAR_ARM_QPOS = np.array([4.4334497, 5.463263, 6.2633142, 3.1400363, 6.2856345, 3.1393948, 6.28355])
+SINGULAR_ARM_QPOS = np.array(
+    [4.4334497, 5.463263, 6.2633142, 3.1400363, 6.2856345, 3.1393948, 6.28355]
+)
 SINGULAR_ACTION = np.array([0.99883324, -0.9883826, 0.984832, 0.82211936, 0.98721004, 0.9995241])
 
 
