@@ -265,11 +265,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
                 new_ts, metrics = compiled(ts, jnp.int32(c * cfg.chunk_steps))
                 metrics = jax.device_get(jax.tree.map(lambda x: x[0], metrics))  # every shard's
                 if not np.all(metrics["health/finite"]):
-                    bad = np.flatnonzero(~np.asarray(metrics["health/finite"]).reshape(-1))
-                    raise FloatingPointError(
-                        f"NaN/inf in parameters or observations in chunk {c + 1} "
-                        f"(seeds {bad.tolist()})"
-                    )
+                    raise FloatingPointError(_nan_report(metrics, c + 1))
                 dt = time.time() - t
                 train_s += dt
                 m = seed_means(metrics)
@@ -314,12 +310,10 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             checkpoint.save(run_dir, done_chunk, ts, config_json)
         raise SystemExit(130) from None
     except FloatingPointError as e:
-        msg = (
-            f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints: --resume it "
-            "with smaller learning rates or --override max_grad_norm=... (the same config "
-            "replays the same NaN)"
-        )
-        raise SystemExit(msg) from None
+        raise SystemExit(
+            f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints (the same config "
+            "replays the same NaN from it)"
+        ) from None
     finally:
         if logger is not None:
             logger.close()
@@ -391,6 +385,22 @@ class StopRequest:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
         return False
+
+
+def _nan_report(metrics: dict, chunk: int) -> str:
+    """What went NaN in a chunk, in which seeds, and what to do about it."""
+    bad_obs = ~np.asarray(metrics["health/finite_obs"]).reshape(-1)
+    bad_params = ~np.asarray(metrics["health/finite_params"]).reshape(-1)
+    seeds = np.flatnonzero(bad_obs | bad_params).tolist()
+    if bad_obs.any():  # the simulation diverged (the parameters then follow from its NaNs)
+        return (
+            f"NaN/inf in the env's observations in chunk {chunk} (seeds {seeds}): the "
+            "simulation diverged, a fault of the env or its physics config, not of the learner"
+        )
+    return (
+        f"NaN/inf in the parameters in chunk {chunk} (seeds {seeds}): resume with smaller "
+        "learning rates or --override max_grad_norm=..."
+    )
 
 
 def _any(flag: bool) -> bool:

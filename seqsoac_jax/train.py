@@ -434,11 +434,16 @@ class Learner:
         if self.axis:  # rollout statistics add up over shards; losses are already shard means
             sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS}, self.axis))
         metrics = summarize(sums, self.spec.names)
-        leaves = [*jax.tree.leaves(ts.params), ts.env_state.obs]
-        finite = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
-        if self.axis:
-            finite = jax.lax.pmin(finite.astype(jnp.int32), self.axis) > 0
-        metrics["health/finite"] = finite
+        # Which went NaN tells the learner's divergence from the simulation's.
+        for name, leaves in (
+            ("params", jax.tree.leaves(ts.params)),
+            ("obs", [ts.env_state.obs]),
+        ):
+            finite = jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
+            if self.axis:
+                finite = jax.lax.pmin(finite.astype(jnp.int32), self.axis) > 0
+            metrics[f"health/finite_{name}"] = finite
+        metrics["health/finite"] = metrics["health/finite_params"] & metrics["health/finite_obs"]
         return ts, metrics
 
     def train(self, key: jax.Array, progress: Callable | None = None):

@@ -283,3 +283,14 @@ def test_bring_ball_trains_and_checks_the_fidelity_physics(tmp_path, monkeypatch
     assert again["eval/max_task_potential"] == pytest.approx(fidelity["eval/max_task_potential"])
     assert again["eval/episode_return"] == pytest.approx(fidelity["eval/episode_return"])
     assert own["eval/episode_return"] != fidelity["eval/episode_return"]
+
+
+def test_a_nan_report_tells_a_diverged_simulation_from_a_diverged_learner():
+    from experiments.common import _nan_report
+
+    sim = {"health/finite_obs": [[True, False]], "health/finite_params": [[True, False]]}
+    assert "observations in chunk 7 (seeds [1])" in _nan_report(sim, 7)
+    assert "simulation diverged" in _nan_report(sim, 7)
+    learner = {"health/finite_obs": [[True, True]], "health/finite_params": [[False, True]]}
+    msg = _nan_report(learner, 3)
+    assert "parameters in chunk 3 (seeds [0])" in msg and "learning rates" in msg

@@ -256,6 +256,11 @@ def test_whole_run_is_one_compiled_program(env):
     poisoned = jax.tree.map(lambda x: x.at[(0,) * x.ndim].set(jnp.nan), ts.params)
     _, metrics = chunk(ts.replace(params=poisoned))
     assert not bool(metrics["health/finite"]) and lr.trace_count == 1
+    assert not bool(metrics["health/finite_params"])
+    # A diverged simulation is told apart: its observations are NaN.
+    env_state = ts.env_state.replace(obs=ts.env_state.obs.at[0].set(jnp.nan))
+    _, metrics = chunk(ts.replace(env_state=env_state))
+    assert not bool(metrics["health/finite_obs"]) and not bool(metrics["health/finite"])
 
 
 def test_progress_and_groups(env):
