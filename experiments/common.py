@@ -311,7 +311,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         raise SystemExit(130) from None
     except FloatingPointError as e:
         raise SystemExit(
-            f"error: {e}; the last good checkpoint is in {run_dir}/checkpoints (the same config "
+            f"error: {e} (the last good checkpoint is in {run_dir}/checkpoints; the same config "
             "replays the same NaN from it)"
         ) from None
     finally:
@@ -388,18 +388,24 @@ class StopRequest:
 
 
 def _nan_report(metrics: dict, chunk: int) -> str:
-    """What went NaN in a chunk, in which seeds, and what to do about it."""
-    bad_obs = ~np.asarray(metrics["health/finite_obs"]).reshape(-1)
-    bad_params = ~np.asarray(metrics["health/finite_params"]).reshape(-1)
-    seeds = np.flatnonzero(bad_obs | bad_params).tolist()
-    if bad_obs.any():  # the simulation diverged (the parameters then follow from its NaNs)
+    """What went NaN in a chunk, in which seeds, and what to do about it.
+
+    The simulation is blamed only where a step went from a finite state and action to a
+    non-finite next state (`health/sim_diverged`); NaN observations that NaN actions caused are
+    the learner's."""
+    diverged = np.asarray(metrics["health/sim_diverged"]).reshape(-1) > 0
+    bad = ~np.asarray(metrics["health/finite"]).reshape(-1)
+    if diverged.any():
         return (
-            f"NaN/inf in the env's observations in chunk {chunk} (seeds {seeds}): the "
-            "simulation diverged, a fault of the env or its physics config, not of the learner"
+            f"the simulation diverged in chunk {chunk} (seeds {np.flatnonzero(diverged).tolist()}"
+            "): a finite state and action gave a NaN/inf next state, a fault of the env or its "
+            "physics config, not of the learner; resuming replays it, so it needs a new run or "
+            "a fix of the env"
         )
     return (
-        f"NaN/inf in the parameters in chunk {chunk} (seeds {seeds}): resume with smaller "
-        "learning rates or --override max_grad_norm=..."
+        f"NaN/inf in the parameters in chunk {chunk} (seeds {np.flatnonzero(bad).tolist()}): "
+        "--resume the last good checkpoint with smaller learning rates or --override "
+        "max_grad_norm=..."
     )
 
 

@@ -38,6 +38,7 @@ ROLLOUT_STATS = (
     "option_starts",
     "beta_sum",
     "reward_sum",
+    "sim_diverged",
 )
 
 
@@ -271,6 +272,10 @@ class Learner:
             "option_starts": started.sum(0),
             "beta_sum": (onehot * beta[:, None]).sum(0),
             "reward_sum": reward.sum(),
+            # Steps whose s' went non-finite from a finite s and action: the simulation diverged.
+            "sim_diverged": (
+                jnp.isfinite(obs).all(-1) & jnp.isfinite(action).all(-1) & ~jnp.isfinite(s2).all(-1)
+            ).sum(),
         }
         ts = ts.replace(
             env_state=nxt,
@@ -434,7 +439,6 @@ class Learner:
         if self.axis:  # rollout statistics add up over shards; losses are already shard means
             sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS}, self.axis))
         metrics = summarize(sums, self.spec.names)
-        # Which went NaN tells the learner's divergence from the simulation's.
         for name, leaves in (
             ("params", jax.tree.leaves(ts.params)),
             ("obs", [ts.env_state.obs]),
@@ -443,7 +447,14 @@ class Learner:
             if self.axis:
                 finite = jax.lax.pmin(finite.astype(jnp.int32), self.axis) > 0
             metrics[f"health/finite_{name}"] = finite
-        metrics["health/finite"] = metrics["health/finite_params"] & metrics["health/finite_obs"]
+        # A diverged simulation stops the run in the chunk it happened, even where an auto-reset
+        # has since replaced its NaN state and the parameters have not yet learnt from it.
+        metrics["health/sim_diverged"] = sums["sim_diverged"]
+        metrics["health/finite"] = (
+            metrics["health/finite_params"]
+            & metrics["health/finite_obs"]
+            & (sums["sim_diverged"] == 0)
+        )
         return ts, metrics
 
     def train(self, key: jax.Array, progress: Callable | None = None):

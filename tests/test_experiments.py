@@ -288,9 +288,9 @@ def test_bring_ball_trains_and_checks_the_fidelity_physics(tmp_path, monkeypatch
 def test_a_nan_report_tells_a_diverged_simulation_from_a_diverged_learner():
     from experiments.common import _nan_report
 
-    sim = {"health/finite_obs": [[True, False]], "health/finite_params": [[True, False]]}
-    assert "observations in chunk 7 (seeds [1])" in _nan_report(sim, 7)
-    assert "simulation diverged" in _nan_report(sim, 7)
-    learner = {"health/finite_obs": [[True, True]], "health/finite_params": [[False, True]]}
+    sim = {"health/sim_diverged": [[0, 2]], "health/finite": [[True, False]]}
+    msg = _nan_report(sim, 7)
+    assert "simulation diverged in chunk 7 (seeds [1])" in msg and "new run" in msg
+    learner = {"health/sim_diverged": [[0, 0]], "health/finite": [[False, True]]}
     msg = _nan_report(learner, 3)
     assert "parameters in chunk 3 (seeds [0])" in msg and "learning rates" in msg

@@ -257,10 +257,14 @@ def test_whole_run_is_one_compiled_program(env):
     _, metrics = chunk(ts.replace(params=poisoned))
     assert not bool(metrics["health/finite"]) and lr.trace_count == 1
     assert not bool(metrics["health/finite_params"])
-    # A diverged simulation is told apart: its observations are NaN.
-    env_state = ts.env_state.replace(obs=ts.env_state.obs.at[0].set(jnp.nan))
-    _, metrics = chunk(ts.replace(env_state=env_state))
-    assert not bool(metrics["health/finite_obs"]) and not bool(metrics["health/finite"])
+    # NaN actors make NaN actions and so NaN states: the learner's fault, not the simulation's.
+    poisoned = jax.tree.map(lambda x: x.at[(0,) * x.ndim].set(jnp.nan), ts.params["actor"])
+    _, metrics = chunk(ts.replace(params={**ts.params, "actor": poisoned}))
+    assert not bool(metrics["health/finite"]) and int(metrics["health/sim_diverged"]) == 0
+    # A state that goes NaN from a finite observation and action is the simulation's.
+    data = {**ts.env_state.data, "position": ts.env_state.data["position"].at[0].set(jnp.nan)}
+    _, metrics = chunk(ts.replace(env_state=ts.env_state.replace(data=data)))
+    assert not bool(metrics["health/finite"]) and int(metrics["health/sim_diverged"]) >= 1
 
 
 def test_progress_and_groups(env):
