@@ -126,9 +126,11 @@ reproduce)
   # figures, the table, the physics check and each run's video (rendered with EGL); the
   # checkpoints (replay buffers: GBs) are dropped and the rest packed into one archive
   # (LOGDIR/repro_ENV.tgz), so that a copy of LOGDIR only two folders deep keeps all of it.
-  # REPRO_LIMIT_S (default 570) bounds the whole command, compiles and videos included.
+  # REPRO_LIMIT_S (default 570) bounds the command, compiles and videos included; the archive
+  # step after it needs some seconds of the 10-minute slot too. REPRO_TRAIN_S: training seconds.
   env=${3:-bring_ball}
-  MUJOCO_GL=egl run "reproduce_$env" "${REPRO_LIMIT_S:-570}" python -m experiments.reproduce --env "$env" --seeds 3 \
+  MUJOCO_GL=egl run "reproduce_$env" "${REPRO_LIMIT_S:-570}" python -m experiments.reproduce \
+    --env "$env" --seeds 3 \
     --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-180}" --out "$logs/repro_$env" --models "$M" \
     --chunk-steps 100 --eval-episodes 4 --checkpoint-every 1000000 --no-tensorboard \
     --video --override buffer_size=300000

@@ -58,7 +58,8 @@ def save(run_dir: str, chunk: int, state: Any, config_json: str, keep: int = KEE
         ckptr.wait_until_finished()
     if primary:
         with open(os.path.join(path, META), "w") as f:
-            json.dump({"chunk": chunk, "config": json.loads(config_json)}, f, indent=2)
+            record = {"chunk": chunk, "config": json.loads(config_json), "layout": _layout(state)}
+            json.dump(record, f, indent=2)
         _prune(os.path.dirname(path), keep)
     _sync("after checkpoint")
     return path
@@ -158,6 +159,12 @@ def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
     """Restore a checkpoint into the structure of `like` (arrays, or `jax.eval_shape` structs);
     refuse one of another config."""
     meta = _meta(path, config_json)
+    if "layout" in meta and meta["layout"] != _layout(like):
+        raise ValueError(
+            f"checkpoint {path} holds a state of another layout than this code's (its leaves' "
+            "shapes differ, e.g. an optimiser state of an older version): it cannot be resumed; "
+            "its networks can still be evaluated"
+        )
     target = {
         _key(i): _abstract(x) for i, x in enumerate(jax.tree.leaves(like)) if np.prod(x.shape) > 0
     }
@@ -172,6 +179,11 @@ def load(path: str, like: Any, config_json: str) -> tuple[Any, int]:
     ]
     restored = [x if isinstance(x, jax.Array) else jax.numpy.asarray(x) for x in restored]
     return jax.tree.unflatten(treedef, restored), int(meta["chunk"])
+
+
+def _layout(state: Any) -> list[list[int]]:
+    """The shapes of a state's leaves, in order: what a restore needs to match."""
+    return [list(np.shape(x)) for x in jax.tree.leaves(state)]
 
 
 def _abstract(x):

@@ -300,7 +300,7 @@ class Learner:
         frozen_actor = jax.lax.stop_gradient(own["actor"])
 
         if self.spec.execution == "options-chain":
-            # Q(s', ω) and Q(s', ω') as one batched evaluation over the pair: half the launches.
+            # Q(s', ω) and Q(s', ω') as one evaluation vmapped over the pair (ω, ω'), not two.
             nxt = chain_next(omega, n)
             pair = lambda own_x, all_x: jax.tree.map(  # noqa: E731
                 lambda o, x: jnp.stack([o, x[nxt]]), own_x, all_x

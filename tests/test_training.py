@@ -1,6 +1,8 @@
 """End-to-end: the options chain learns the toy task; a stopped and resumed run is the same run;
 bad input is refused with a clear message before anything compiles."""
 
+import json
+
 import jax
 import numpy as np
 import pytest
@@ -146,3 +148,14 @@ def test_checkpoints_cut_short_are_never_loaded_and_are_pruned(tmp_path, monkeyp
     assert kept == ["ckpt_00000001", "ckpt_00000004"]  # KEEP = 2 complete; 2 and 3 were cut short
     restored, chunk = checkpoint.load(checkpoint.latest(run), state, cfg)
     assert chunk == 4 and np.array_equal(np.asarray(restored["w"]), state["w"])
+
+
+def test_a_checkpoint_of_another_state_layout_is_refused_by_name(tmp_path):
+    """A state whose leaves changed shape (an optimiser state of an older version, say) is one
+    clear error, not orbax's."""
+    cfg = json.dumps({"Run": {"env": "switches"}})
+    path = checkpoint.save(str(tmp_path), 1, {"a": np.zeros(3), "b": np.ones((2, 2))}, cfg)
+    state, at = checkpoint.load(path, {"a": np.zeros(3), "b": np.ones((2, 2))}, cfg)
+    assert at == 1 and np.asarray(state["b"]).sum() == 4
+    with pytest.raises(ValueError, match="another layout"):
+        checkpoint.load(path, {"a": np.zeros(4), "b": np.ones((2, 2))}, cfg)
