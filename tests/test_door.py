@@ -168,25 +168,39 @@ def test_spd_inverse_matches_numpy():
     assert np.isfinite(np.asarray(spd_inverse(singular))).all()
 
 
-def test_osc_torques_equal_robosuites_inverses_on_fixture_states(cpu):
-    """The unrolled SPD inverses give robosuite's inv / pinv torques (unclipped, to float32)."""
-    f = np.load(FIXTURE)
+def _arm_states(cpu, door_pos, door_quat, arm_qpos, arm_qvel, actions):
+    """(ArmState, goal position, goal rotation), batched and float32, of CPU MuJoCo states built
+    from per-state door poses, arm joints and actions."""
     m, d, ix = cpu.m, cpu.d, cpu.ix
-    big = jnp.full((7,), 1e6)
-    law = jax.jit(jax.vmap(osc.torques, in_axes=(None, 0, 0, 0, 0, None, None)), static_argnums=0)
-    robosuite = functools.partial(osc.torques, inverses=osc.ROBOSUITE_INVERSES)
-    ref = jax.jit(jax.vmap(robosuite, in_axes=(None, 0, 0, 0, 0, None, None)), static_argnums=0)
     states, goals = [], []
-    for i in range(len(f["action"])):
+    for i in range(len(actions)):
         mujoco.mj_resetData(m, d)
-        set_door_pose_mujoco(m, d, ix, f["door_pos"][i], f["door_quat"][i])
-        d.qpos[ix.arm_qpos], d.qvel[ix.arm_dof] = f["arm_qpos"][i], f["arm_qvel"][i]
+        set_door_pose_mujoco(m, d, ix, door_pos[i], door_quat[i])
+        d.qpos[ix.arm_qpos], d.qvel[ix.arm_dof] = arm_qpos[i], arm_qvel[i]
         mujoco.mj_forward(m, d)
         states.append(osc.arm_state_mujoco(m, d, ix))
         rot = d.site_xmat[ix.eef_site].reshape(3, 3)
-        goals.append(cpu._goal(f["action"][i], d.site_xpos[ix.eef_site], rot))
+        goals.append(cpu._goal(actions[i], d.site_xpos[ix.eef_site], rot))
     s = jax.tree.map(lambda *x: jnp.asarray(np.stack(x), jnp.float32), *states)
-    g_pos, g_rot = (jnp.stack([g[k] for g in goals]) for k in (0, 1))
+    return (s, *(jnp.stack([g[k] for g in goals]) for k in (0, 1)))
+
+
+def _batched_laws():
+    """The OSC law vmapped over states, with our unrolled inverses and with robosuite's."""
+    axes = (None, 0, 0, 0, 0, None, None)
+    robosuite = functools.partial(osc.torques, inverses=osc.ROBOSUITE_INVERSES)
+    law = jax.jit(jax.vmap(osc.torques, in_axes=axes), static_argnums=0)
+    return law, jax.jit(jax.vmap(robosuite, in_axes=axes), static_argnums=0)
+
+
+def test_osc_torques_equal_robosuites_inverses_on_fixture_states(cpu):
+    """The unrolled SPD inverses give robosuite's inv / pinv torques (unclipped, to float32)."""
+    f = np.load(FIXTURE)
+    big = jnp.full((7,), 1e6)
+    law, ref = _batched_laws()
+    s, g_pos, g_rot = _arm_states(
+        cpu, f["door_pos"], f["door_quat"], f["arm_qpos"], f["arm_qvel"], f["action"]
+    )
     posture = jnp.asarray(f["posture"], jnp.float32)
     args = (cpu.osc_cfg, s, g_pos, g_rot, posture, -big, big)
     np.testing.assert_allclose(law(*args), ref(*args), rtol=1e-3, atol=1e-3)
@@ -205,27 +219,21 @@ def test_osc_torques_stay_finite_and_steady_at_a_singularity(cpu):
     """Within 1e-3 rad of the singular configuration the torques are finite and move little,
     as float32's pinv's do (with the former pivot floor, 1e-7: NaN in ~1 % of the states and
     torques that jumped by the actuators' whole range)."""
-    m, d, ix = cpu.m, cpu.d, cpu.ix
-    rng = np.random.default_rng(0)
-    states, goals = [], []
-    for _ in range(128):
-        mujoco.mj_resetData(m, d)
-        set_door_pose_mujoco(m, d, ix, DOOR_POS, DOOR_QUAT)
-        d.qpos[ix.arm_qpos] = SINGULAR_ARM_QPOS + 1e-3 * rng.normal(size=7)
-        mujoco.mj_forward(m, d)
-        states.append(osc.arm_state_mujoco(m, d, ix))
-        rot = d.site_xmat[ix.eef_site].reshape(3, 3)
-        goals.append(cpu._goal(SINGULAR_ACTION, d.site_xpos[ix.eef_site], rot))
-    s = jax.tree.map(lambda *x: jnp.asarray(np.stack(x), jnp.float32), *states)
-    g_pos, g_rot = (jnp.stack([g[k] for g in goals]) for k in (0, 1))
-    posture = jnp.broadcast_to(jnp.asarray(cpu.posture, jnp.float32), (128, 7))
+    n, rng = 128, np.random.default_rng(0)
+    s, g_pos, g_rot = _arm_states(
+        cpu,
+        [DOOR_POS] * n,
+        [DOOR_QUAT] * n,
+        SINGULAR_ARM_QPOS + 1e-3 * rng.normal(size=(n, 7)),
+        np.zeros((n, 7)),
+        [SINGULAR_ACTION] * n,
+    )
+    posture = jnp.broadcast_to(jnp.asarray(cpu.posture, jnp.float32), (n, 7))
     jac = np.concatenate([s.jac_pos[0], s.jac_rot[0]])
     eig = np.linalg.eigvalsh(jac @ np.linalg.inv(np.asarray(s.mass[0], np.float64)) @ jac.T)
     assert eig[0] < 1e-6 * eig[-1]  # the state is singular indeed
     low, high = jnp.asarray(cpu.low), jnp.asarray(cpu.high)
-    law = jax.jit(jax.vmap(osc.torques, in_axes=(None, 0, 0, 0, 0, None, None)), static_argnums=0)
-    robosuite = functools.partial(osc.torques, inverses=osc.ROBOSUITE_INVERSES)
-    ref = jax.jit(jax.vmap(robosuite, in_axes=(None, 0, 0, 0, 0, None, None)), static_argnums=0)
+    law, ref = _batched_laws()
     tau = np.asarray(law(cpu.osc_cfg, s, g_pos, g_rot, posture, low, high))
     tau_ref = np.asarray(ref(cpu.osc_cfg, s, g_pos, g_rot, posture, low, high))
     assert np.isfinite(tau).all()

@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import pytest
 
 import envs
 from benchmarks import kernel_profile as kp
-from seqsoac_jax import distributed
-from seqsoac_jax.config import TrainConfig
-from seqsoac_jax.presets import preset
-from seqsoac_jax.train import Learner
+from benchmarks.train_throughput import compiled_chunk
 
 _OP_LOSSES = "jit(chunk)/vmap(vmap())/while/body/closed_call/update/losses/transpose(jvp(update))"
 HLO = "\n".join(
@@ -51,10 +46,8 @@ def test_scope_paths_and_attribution():
 def test_the_learner_program_carries_its_scopes():
     """Every piece the profile reports is named in the compiled training chunk."""
     env = envs.make("switches")
-    agent = preset("switches", "fast", "options-chain", batch_size=8, buffer_size=256)
-    learner = Learner(env, agent, TrainConfig(num_envs=4, chunk_steps=2))
-    ts = distributed.init_fn(learner)(jax.random.split(jax.random.PRNGKey(0), 1))
-    hlo = distributed.chunk_fn(learner).lower(ts, jnp.int32(0)).compile().as_text()
+    _, compiled, _ = compiled_chunk(env, "switches", "options-chain", 4, 8, 2, "fast")
+    hlo = compiled.as_text()
     scopes = {kp.scope_path(op) for op in kp.op_names(hlo).values()}
     expected = {
         "rollout/act",
