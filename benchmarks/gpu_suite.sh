@@ -9,6 +9,7 @@
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the door's cap and stages
 #   bash benchmarks/gpu_suite.sh profile LOGDIR  # the learner's kernels by scope; the door's goal sizes
+#   bash benchmarks/gpu_suite.sh precision LOGDIR  # the physics' products in TF32 or float32
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
@@ -18,7 +19,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, linesearch, xla, triage, profile or reproduce}
+group=${1:?goals, peer, scale, probes, linesearch, xla, triage, profile, precision or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -121,6 +122,16 @@ profile)
   run door_sizes 300 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
     --num-envs 8192 16384 32768 --steps 20 --variants fast
   ;;
+precision)
+  # What float32 products cost the physics against the GPU's TF32 default (`fast+highest`), and
+  # how far MJX on the GPU drifts from CPU MuJoCo: `fidelity` (float32) and `fast` (TF32).
+  run precision_bring_ball 130 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 50 --variants fast fast+highest
+  run precision_door 170 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
+    --num-envs 8192 --steps 20 --variants fast fast+highest
+  run gpu_fidelity 120 python -m envs.bring_ball.fidelity --model-dir "$M/bring_ball" \
+    --num-envs 8 --steps 100 --cpu-envs 4
+  ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
@@ -140,7 +151,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, triage, profile, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, triage, profile, precision, reproduce)" >&2
   exit 2
   ;;
 esac

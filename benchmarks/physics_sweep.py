@@ -20,6 +20,10 @@ ratios between them are like for like. The variants:
 - `while-ls` / `scan-ls`: MJX's line search as a loop that stops when the batch has converged,
   or as MJX's fixed-length scan (envs/mjx_linesearch.py; the same values). `fast` and the
   door's `fast` scan (5 iterations), `fidelity` and the door's `thesis` loop (50).
+- `highest` / `tf32`: the physics' matrix products at float32 or at JAX's default, which an
+  NVIDIA GPU from Ampere on runs in TF32 (envs/solver_options.py; a CPU computes float32 either
+  way). `fidelity` and the door's `thesis` ask for float32 (since 2026-12-16, evening: earlier
+  GPU rows of `fidelity` ran TF32), `fast` keeps the default.
 
 The door's `fast` keeps 8 contacts and 5/5 iterations at 0.005 s x 10 (the thesis's 10
 controller outputs per action, so the timestep is not swept); until 2026-12-15 it ran 10/10, so
@@ -59,10 +63,12 @@ BRING_BALL_VARIANTS = {
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # `fast` before 2026-12-15
     "fast+dt5": {"timestep": 0.005},
     "fast+while-ls": {"linesearch": "while"},
+    "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
     "fast+arm-walls": {"prune_by_reach": False},  # `fast` before 2026-12-15 (afternoon)
     "fidelity": {},
     "fidelity+cap24": {"max_contact_points": 24},
     "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
+    "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
 }
 
 DOOR_VARIANTS = {
@@ -71,6 +77,7 @@ DOOR_VARIANTS = {
     "fast+cap12": {"max_contact_points": 12},  # door `fast` before 2026-12-15 (evening)
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # door `fast` before 2026-12-15
     "fast+while-ls": {"linesearch": "while"},
+    "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
     "thesis": {},
     "thesis+scan-ls": {"linesearch": "scan"},
 }

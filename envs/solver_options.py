@@ -1,10 +1,34 @@
-"""Simulation options shared by the MuJoCo envs' physics configs (`None` keeps the model's)."""
+"""Simulation options shared by the MuJoCo envs' physics configs (`None` keeps the model's).
+
+`matmul_precision` is the precision of the physics' matrix products. A CPU computes them in
+float32 whatever is asked; an NVIDIA GPU from Ampere on computes float32 products at JAX's
+default precision in TF32 (10-bit mantissa inputs), MJX's solver and the door's controller
+included. `None` keeps JAX's default (the throughput configs); "highest" asks for float32 on
+every backend, so that a config meant to match the reference simulator (bring_ball `fidelity`,
+the door's `thesis` and `robosuite`) computes on a GPU what the CPU fidelity tests measured.
+"""
 
 from __future__ import annotations
 
+import contextlib
+
+import jax
 import mujoco
 
 CONES = ("pyramidal", "elliptic")
+MATMUL_PRECISIONS = (None, "highest")
+
+
+def check_matmul_precision(value: str | None, owner: str) -> str | None:
+    """`value` if it is one of `MATMUL_PRECISIONS`; a ValueError naming `owner` otherwise."""
+    if value not in MATMUL_PRECISIONS:
+        raise ValueError(f"{owner}: unknown matmul_precision {value!r}; valid: {MATMUL_PRECISIONS}")
+    return value
+
+
+def matmul_precision(value: str | None):
+    """Trace the block's matrix products at `value` (None: JAX's default, no context)."""
+    return contextlib.nullcontext() if value is None else jax.default_matmul_precision(value)
 
 
 def set_options(

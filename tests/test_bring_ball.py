@@ -529,3 +529,20 @@ def test_render_frames(fast, rollout):
     frames = render(fast, types.SimpleNamespace(data=data), height=48, width=64)
     assert len(frames) == 3 and frames[0].shape == (48, 64, 3) and frames[0].dtype == np.uint8
     assert frames[0].std() > 0
+
+
+def _dot_precisions(env) -> dict[str, int]:
+    """How many of the env step's matrix products ask for each precision (traced, not compiled)."""
+    key = jax.random.PRNGKey(0)
+    state = jax.eval_shape(env.reset, key)
+    action = jax.ShapeDtypeStruct((env.action_size,), jnp.float32)
+    text = jax.jit(env.step).lower(state, action).as_text()
+    return {p: text.count(f"precision = [{p}") for p in ("DEFAULT", "HIGH,", "HIGHEST")}
+
+
+def test_fidelity_physics_asks_for_float32_products(fast, fidelity):
+    """A GPU runs float32 products at JAX's default precision in TF32; `fidelity` must compute
+    there what the CPU fidelity tests measure, so none of its products is left at the default."""
+    ref, quick = _dot_precisions(fidelity), _dot_precisions(fast)
+    assert ref["HIGHEST"] > 0 and ref["DEFAULT"] == 0
+    assert quick["DEFAULT"] > 0  # `fast` keeps the default (a throughput choice)

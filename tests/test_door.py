@@ -390,3 +390,27 @@ def test_render_batch_of_one(batched):
 def test_model_index_names():
     ix = ModelIndex.from_model(load_model())
     assert len(ix.arm_qpos) == 7 and len(ix.gripper_qpos) == 6 and ix.eef_site >= 0
+
+
+def _dot_precisions(env) -> dict[str, int]:
+    """How many of the env step's matrix products ask for each precision (traced, not compiled)."""
+    state = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    action = jax.ShapeDtypeStruct((env.action_size,), jnp.float32)
+    text = jax.jit(env.step).lower(state, action).as_text()
+    return {p: text.count(f"precision = [{p}") for p in ("DEFAULT", "HIGHEST")}
+
+
+def test_reference_physics_and_the_controller_ask_for_float32_products(batched):
+    """A GPU runs float32 products at JAX's default precision in TF32: `thesis` computes there
+    what the CPU fidelity tests measure, and the OSC's inverses near a singularity stay float32
+    under `fast` too (envs/door/osc.py)."""
+    thesis = _dot_precisions(Door(physics="thesis"))
+    assert thesis["HIGHEST"] > 0 and thesis["DEFAULT"] == 0
+    fast = batched[0]
+    assert _dot_precisions(fast)["DEFAULT"] > 0  # `fast` keeps the default (a throughput choice)
+    s = jax.eval_shape(lambda: osc.arm_state(fast.mjx_model, mjx.make_data(fast.mjx_model), fast.ix))
+    vec3, vec7 = (jax.ShapeDtypeStruct((n,), jnp.float32) for n in (3, 7))
+    rot = jax.ShapeDtypeStruct((3, 3), jnp.float32)
+    law = jax.jit(osc.torques, static_argnums=0).lower(fast.osc, s, vec3, rot, vec7, vec7, vec7)
+    text = law.as_text()
+    assert text.count("precision = [HIGHEST") > 0 and "precision = [DEFAULT" not in text

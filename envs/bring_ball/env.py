@@ -25,6 +25,7 @@ from envs.bring_ball.contact_check import ContactPairs
 from envs.bring_ball.model import ModelIndex, load_model, n_substeps, physics_config
 from envs.bring_ball.observation import OBS_LAYOUT, observe, task_state
 from envs.bring_ball.reset import ResetConfig, initial_data
+from envs.solver_options import matmul_precision
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +54,8 @@ class BringBall(Env):
         mjx_tree_barrier.install()  # see envs/mjx_tree_barrier.py
         mjx_small_cholesky.install()  # see envs/mjx_small_cholesky.py
         cfg = replace_config(config or default_config(), overrides, "BringBall")
-        self.linesearch = physics_config(cfg.physics).linesearch  # ValueError if unknown
+        physics = physics_config(cfg.physics)  # ValueError if unknown
+        self.linesearch, self.matmul_precision = physics.linesearch, physics.matmul_precision
         if cfg.episode_length <= 0 or cfg.num_reset_candidates <= 0:
             raise ValueError(f"episode_length and num_reset_candidates must be positive: {cfg}")
         self.config = cfg
@@ -105,16 +107,16 @@ class BringBall(Env):
         ctrl = jnp.clip(action, -1.0, 1.0).astype(state.data.ctrl.dtype)
         data = state.data.replace(ctrl=ctrl)
         quiet = lambda _, d: mjx.step(self._mjx_model_no_sensors, d)  # noqa: E731
-        with mjx_linesearch.mode(self.linesearch):
+        with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
             data = jax.lax.fori_loop(0, self.n_substeps - 1, quiet, data)
             data = mjx.step(self.mjx_model, data)
-        data = mjx.kinematics(self.mjx_model, data)
-        reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
+            data = mjx.kinematics(self.mjx_model, data)
+            reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
+            obs = observe(self.ix, data)
         done = jnp.zeros((), jnp.float32)
         return state.replace(
-            data=data, obs=observe(self.ix, data), reward=reward, done=done,
-            metrics=metrics, info=info,
-        )  # fmt: skip
+            data=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info
+        )
 
     def model_for(self, d: mjx.Data) -> mjx.Model:
         """The MJX model every env shares (the target's pose lives in `d`'s mocap fields)."""

@@ -54,7 +54,7 @@ import mujoco
 import numpy as np
 
 from envs.mjx_linesearch import check_mode as check_linesearch
-from envs.solver_options import CONES, set_options
+from envs.solver_options import CONES, check_matmul_precision, set_options
 
 CONTROL_TIMESTEP = 0.01  # seconds, dm_control's _CONTROL_TIMESTEP
 XML_NAME = "manipulator_bring_ball.xml"
@@ -95,6 +95,7 @@ class PhysicsConfig:
     cone: str | None = None  # "pyramidal" or "elliptic"
     max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
     linesearch: str = "scan"  # MJX's line-search loop, "scan" or "while" (envs/mjx_linesearch.py)
+    matmul_precision: str | None = None  # None (JAX's: TF32 on GPUs) or "highest" (solver_options)
     # With prune_contacts: arm links vs a wall only if `arm_reach` says they can meet it.
     prune_by_reach: bool = True
 
@@ -102,12 +103,15 @@ class PhysicsConfig:
         if self.cone is not None and self.cone not in CONES:
             raise ValueError(f"physics {self.name!r}: cone must be pyramidal or elliptic")
         check_linesearch(self.linesearch, f"physics {self.name!r}")
+        check_matmul_precision(self.matmul_precision, f"physics {self.name!r}")
         if self.max_contact_points is not None and self.max_contact_points < 1:
             raise ValueError(f"physics {self.name!r}: max_contact_points must be >= 1")
 
 
 PHYSICS: dict[str, PhysicsConfig] = {
-    "fidelity": PhysicsConfig("fidelity", max_contact_points=24, linesearch="while"),
+    "fidelity": PhysicsConfig(
+        "fidelity", max_contact_points=24, linesearch="while", matmul_precision="highest"
+    ),
     "fast": PhysicsConfig(
         "fast",
         timestep=0.0025,

@@ -30,6 +30,7 @@ from envs.door import task as task_lib
 from envs.door.model import ModelIndex, load_model, physics_config, posed_model
 from envs.door.observation import OBS_LAYOUT, GraspGeometry, observe, task_state
 from envs.door.reset import ResetConfig, initial_data
+from envs.solver_options import matmul_precision
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +58,7 @@ class Door(Env):
         cfg = replace_config(config or DoorConfig(), overrides, "Door")
         physics = physics_config(cfg.physics)
         self.n_substeps, self.linesearch = physics.substeps, physics.linesearch
+        self.matmul_precision = physics.matmul_precision
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")
         self.config = cfg
@@ -98,14 +100,15 @@ class Door(Env):
         return State(data, observe(self.ix, data), reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        data = self.physics_step(state.data, action, state.info["posture"])
-        reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
+        with matmul_precision(self.matmul_precision):
+            data = self.physics_step(state.data, action, state.info["posture"])
+            reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
+            obs = observe(self.ix, data)
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
         done = jnp.zeros((), jnp.float32)
         return state.replace(
-            data=data, obs=observe(self.ix, data), reward=reward, done=done,
-            metrics=metrics, info=info,
-        )  # fmt: skip
+            data=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info
+        )
 
     def physics_step(self, d: mjx.Data, action: jax.Array, posture: jax.Array) -> mjx.Data:
         """One action: OSC goal once, then `n_substeps` x (kinematics, OSC torques, step)."""
@@ -138,9 +141,9 @@ class Door(Env):
             d = mjx.solve(m, d)
             return mjx.euler(m, d)
 
-        with mjx_linesearch.mode(self.linesearch):
+        with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
             d = jax.lax.fori_loop(0, self.n_substeps, substep, d)
-        return mjx.kinematics(m, d)
+            return mjx.kinematics(m, d)
 
     def model_for(self, d: mjx.Data) -> mjx.Model:
         """The MJX model with the door where `d` placed it (model.posed_model: under vmap, only

@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 
 from envs.mjx_linesearch import check_mode as check_linesearch
-from envs.solver_options import set_options
+from envs.solver_options import check_matmul_precision, set_options
 
 ROBOT, GRIPPER, DOOR = "robot0_", "robot0_gripper0_", "door_"
 
@@ -73,22 +73,25 @@ class DoorPhysics:
     cone: str | None = None  # "pyramidal" or "elliptic" (robosuite's)
     max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
     linesearch: str = "scan"  # MJX's line-search loop, "scan" or "while" (envs/mjx_linesearch.py)
+    matmul_precision: str | None = None  # None (JAX's: TF32 on GPUs) or "highest" (solver_options)
 
     def __post_init__(self):
         check_linesearch(self.linesearch, "door physics")
+        check_matmul_precision(self.matmul_precision, "door physics")
 
 
 PHYSICS = {
     # "thesis": the thesis's 10 controller outputs per action at robosuite's 20 Hz control, with
     # robosuite's solver options (Newton, elliptic cones, 100 / 50 iterations, impratio 20);
-    # MJX's line search stops when the batch has converged (envs/mjx_linesearch.py).
-    "thesis": DoorPhysics(0.005, 10, linesearch="while"),
+    # MJX's line search stops when the batch has converged (envs/mjx_linesearch.py); float32
+    # products on every backend (envs/solver_options.py), as for `robosuite`.
+    "thesis": DoorPhysics(0.005, 10, linesearch="while", matmul_precision="highest"),
     # "fast": the same rate, tuned for MJX: pyramidal cones, 5 / 5 iterations (10 / 10 until
     # 2026-12-15: 1.21x on one H100), and the solver sees only the 8 deepest contacts of the 26
     # pairs (12 until 2026-12-15 evening: 1.087x on one H200; docs/door.md measures the task).
     "fast": DoorPhysics(0.005, 10, 5, 5, "pyramidal", 8),
     # "robosuite": robosuite's own 0.002 s x 25.
-    "robosuite": DoorPhysics(0.002, 25, linesearch="while"),
+    "robosuite": DoorPhysics(0.002, 25, linesearch="while", matmul_precision="highest"),
 }
 
 MODEL_FILE = "door.xml"

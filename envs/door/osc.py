@@ -123,7 +123,14 @@ def torques(
     Jacobian and its position and rotation blocks). By default the four inverses are
     `spd_inverse`'s unrolled Cholesky (elementwise under vmap, not a batched library call each);
     `inverses=ROBOSUITE_INVERSES` takes robosuite's own, the reference tests/test_door.py compares
-    with."""
+    with. Its products are float32 on every backend, whatever the physics' `matmul_precision`:
+    near a singularity J M⁻¹ Jᵀ has eigenvalues 1e-8 of its largest, and TF32's 10-bit inputs
+    (a GPU's default) would put errors of 1e-3 of the largest into them, at the pivot floor."""
+    with jax.default_matmul_precision("highest"):
+        return _torques(cfg, s, goal_pos, goal_rot, posture, low, high, inverses)
+
+
+def _torques(cfg, s, goal_pos, goal_rot, posture, low, high, inverses):
     inv_m, inv_inertia = inverses
     kp, kd = cfg.kp, cfg.kd
     vel_pos, vel_rot = s.jac_pos @ s.qvel, s.jac_rot @ s.qvel
