@@ -60,6 +60,7 @@ BRING_BALL_VARIANTS = {
     "fast+elliptic": {"cone": "elliptic"},
     "fast+uncapped": {"max_contact_points": None},
     "fast+cap8": {"max_contact_points": 8},
+    "fast+cap12": {"max_contact_points": 12},
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # `fast` before 2026-12-15
     "fast+dt5": {"timestep": 0.005},
     "fast+while-ls": {"linesearch": "while"},

@@ -532,11 +532,13 @@ def test_render_frames(fast, rollout):
 
 
 def _dot_precisions(env) -> dict[str, int]:
-    """How many of the env step's matrix products ask for each precision (traced, not compiled)."""
+    """How many of the env's reset and step matrix products ask for each precision (traced, not
+    compiled)."""
     key = jax.random.PRNGKey(0)
     state = jax.eval_shape(env.reset, key)
     action = jax.ShapeDtypeStruct((env.action_size,), jnp.float32)
     text = jax.jit(env.step).lower(state, action).as_text()
+    text += jax.jit(env.reset).lower(jax.random.PRNGKey(0)).as_text()
     return {p: text.count(f"precision = [{p}") for p in ("DEFAULT", "HIGH,", "HIGHEST")}
 
 

@@ -393,10 +393,12 @@ def test_model_index_names():
 
 
 def _dot_precisions(env) -> dict[str, int]:
-    """How many of the env step's matrix products ask for each precision (traced, not compiled)."""
+    """How many of the env's reset and step matrix products ask for each precision (traced, not
+    compiled)."""
     state = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
     action = jax.ShapeDtypeStruct((env.action_size,), jnp.float32)
     text = jax.jit(env.step).lower(state, action).as_text()
+    text += jax.jit(env.reset).lower(jax.random.PRNGKey(0)).as_text()
     return {p: text.count(f"precision = [{p}") for p in ("DEFAULT", "HIGHEST")}
 
 
@@ -408,7 +410,9 @@ def test_reference_physics_and_the_controller_ask_for_float32_products(batched):
     assert thesis["HIGHEST"] > 0 and thesis["DEFAULT"] == 0
     fast = batched[0]
     assert _dot_precisions(fast)["DEFAULT"] > 0  # `fast` keeps the default (a throughput choice)
-    s = jax.eval_shape(lambda: osc.arm_state(fast.mjx_model, mjx.make_data(fast.mjx_model), fast.ix))
+    s = jax.eval_shape(
+        lambda: osc.arm_state(fast.mjx_model, mjx.make_data(fast.mjx_model), fast.ix)
+    )
     vec3, vec7 = (jax.ShapeDtypeStruct((n,), jnp.float32) for n in (3, 7))
     rot = jax.ShapeDtypeStruct((3, 3), jnp.float32)
     law = jax.jit(osc.torques, static_argnums=0).lower(fast.osc, s, vec3, rot, vec7, vec7, vec7)

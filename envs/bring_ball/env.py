@@ -96,12 +96,14 @@ class BringBall(Env):
         key, rng = jax.random.split(key)
         # Positions only (kinematics): nothing touches at reset, so touch = 0, and the first
         # mjx.step runs the full forward pass anyway.
-        data, _ = initial_data(
-            self.ix, self._reset_cfg, self._reset_pairs, self.mjx_model, self._data0, key
-        )
-        reward, metrics, info = self.arrive(data, {"rng": rng})
+        with matmul_precision(self.matmul_precision):
+            data, _ = initial_data(
+                self.ix, self._reset_cfg, self._reset_pairs, self.mjx_model, self._data0, key
+            )
+            reward, metrics, info = self.arrive(data, {"rng": rng})
+            obs = observe(self.ix, data)
         zero = jnp.zeros((), jnp.float32)
-        return State(data, observe(self.ix, data), reward, zero, metrics, info)
+        return State(data, obs, reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
         ctrl = jnp.clip(action, -1.0, 1.0).astype(state.data.ctrl.dtype)

@@ -93,11 +93,13 @@ class Door(Env):
 
     def reset(self, key: jax.Array) -> State:
         key, rng = jax.random.split(key)
-        data, posture = initial_data(self.ix, self._reset_cfg, self.mjx_model, self._data0, key)
-        reward, metrics, info = self.arrive(data, {"rng": rng, "posture": posture})
+        with matmul_precision(self.matmul_precision):
+            data, posture = initial_data(self.ix, self._reset_cfg, self.mjx_model, self._data0, key)
+            reward, metrics, info = self.arrive(data, {"rng": rng, "posture": posture})
+            obs = observe(self.ix, data)
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
         zero = jnp.zeros((), jnp.float32)
-        return State(data, observe(self.ix, data), reward, zero, metrics, info)
+        return State(data, obs, reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
         with matmul_precision(self.matmul_precision):
