@@ -9,7 +9,7 @@
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the door's cap and stages
 #   bash benchmarks/gpu_suite.sh profile LOGDIR  # the learner's kernels by scope; the door's goal sizes
-#   bash benchmarks/gpu_suite.sh precision LOGDIR  # the physics' products in TF32 or float32
+#   bash benchmarks/gpu_suite.sh precision LOGDIR  # the physics' products in TF32 or float32; bring_ball's cap
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
@@ -131,6 +131,10 @@ precision)
     --num-envs 8192 --steps 20 --variants fast fast+highest
   run gpu_fidelity 120 python -m envs.bring_ball.fidelity --model-dir "$M/bring_ball" \
     --num-envs 8 --steps 100 --cpu-envs 4
+  # And bring_ball's cap of 16 contacts against 8 (at most 8 within margin in the scripted
+  # grasps, 7 under random actions; the door gained 1.087x from the same cut on one H200).
+  run bring_ball_cap8 120 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 50 --variants fast fast+cap8
   ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
