@@ -25,6 +25,7 @@ import envs
 from benchmarks.env_throughput import random_rollout
 from benchmarks.record import device_name
 from envs import mjx_linesearch
+from envs.solver_options import matmul_precision
 from envs.wrappers import BatchedEnv
 
 STAGES = (
@@ -87,7 +88,8 @@ def main():
     a = p.parse_args()
 
     env = envs.make_simulated(a.env, a.physics, a.models)
-    with mjx_linesearch.mode(env.linesearch):  # the stages traced as the env's step traces them
+    # The stages traced as the env's step traces them: its line search and product precision.
+    with mjx_linesearch.mode(env.linesearch), matmul_precision(env.matmul_precision):
         _breakdown(env, a)
 
 

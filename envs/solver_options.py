@@ -26,6 +26,12 @@ def check_matmul_precision(value: str | None, owner: str) -> str | None:
     return value
 
 
+# Resets run at float32 under every config: once per episode, so cheap, and the reset
+# distribution (which candidate passes the penetration test, the arm's kinematics) is then the
+# same for every physics config on every backend; envs.bring_ball.fidelity relies on it.
+RESET_PRECISION = "highest"
+
+
 def matmul_precision(value: str | None):
     """Trace the block's matrix products at `value` (None: JAX's default, no context)."""
     return contextlib.nullcontext() if value is None else jax.default_matmul_precision(value)

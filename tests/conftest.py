@@ -6,6 +6,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import jax
+import pytest
 
 _CACHE = os.environ.get(
     "SEQSOAC_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "seqsoac_jax", "xla")
@@ -13,3 +14,15 @@ _CACHE = os.environ.get(
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+@pytest.fixture
+def dot_precisions():
+    """Counts of a function's matrix products at each precision, from its lowered StableHLO
+    (traced, not compiled): `count(fn, *args, static_argnums=())`."""
+
+    def count(fn, *args, static_argnums=()):
+        text = jax.jit(fn, static_argnums=static_argnums).lower(*args).as_text()
+        return {p: text.count(f"precision = [{p}") for p in ("DEFAULT", "HIGHEST")}
+
+    return count

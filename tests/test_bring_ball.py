@@ -531,20 +531,16 @@ def test_render_frames(fast, rollout):
     assert frames[0].std() > 0
 
 
-def _dot_precisions(env) -> dict[str, int]:
-    """How many of the env's reset and step matrix products ask for each precision (traced, not
-    compiled)."""
-    key = jax.random.PRNGKey(0)
-    state = jax.eval_shape(env.reset, key)
-    action = jax.ShapeDtypeStruct((env.action_size,), jnp.float32)
-    text = jax.jit(env.step).lower(state, action).as_text()
-    text += jax.jit(env.reset).lower(jax.random.PRNGKey(0)).as_text()
-    return {p: text.count(f"precision = [{p}") for p in ("DEFAULT", "HIGH,", "HIGHEST")}
-
-
-def test_fidelity_physics_asks_for_float32_products(fast, fidelity):
+def test_fidelity_physics_asks_for_float32_products(fast, fidelity, dot_precisions):
     """A GPU runs float32 products at JAX's default precision in TF32; `fidelity` must compute
-    there what the CPU fidelity tests measure, so none of its products is left at the default."""
-    ref, quick = _dot_precisions(fidelity), _dot_precisions(fast)
+    there what the CPU fidelity tests measure, so none of its step's products is left at the
+    default, and every config resets in float32 (one reset distribution on every backend)."""
+    key = jax.random.PRNGKey(0)
+    action = jax.ShapeDtypeStruct((fast.action_size,), jnp.float32)
+    for env in (fast, fidelity):
+        reset = dot_precisions(env.reset, key)
+        assert reset["HIGHEST"] > 0 and reset["DEFAULT"] == 0, env.config.physics
+    ref = dot_precisions(fidelity.step, jax.eval_shape(fidelity.reset, key), action)
+    quick = dot_precisions(fast.step, jax.eval_shape(fast.reset, key), action)
     assert ref["HIGHEST"] > 0 and ref["DEFAULT"] == 0
     assert quick["DEFAULT"] > 0  # `fast` keeps the default (a throughput choice)

@@ -392,29 +392,32 @@ def test_model_index_names():
     assert len(ix.arm_qpos) == 7 and len(ix.gripper_qpos) == 6 and ix.eef_site >= 0
 
 
-def _dot_precisions(env) -> dict[str, int]:
-    """How many of the env's reset and step matrix products ask for each precision (traced, not
-    compiled)."""
-    state = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
-    action = jax.ShapeDtypeStruct((env.action_size,), jnp.float32)
-    text = jax.jit(env.step).lower(state, action).as_text()
-    text += jax.jit(env.reset).lower(jax.random.PRNGKey(0)).as_text()
-    return {p: text.count(f"precision = [{p}") for p in ("DEFAULT", "HIGHEST")}
-
-
-def test_reference_physics_and_the_controller_ask_for_float32_products(batched):
+def test_reference_physics_and_the_controller_ask_for_float32_products(batched, dot_precisions):
     """A GPU runs float32 products at JAX's default precision in TF32: `thesis` computes there
-    what the CPU fidelity tests measure, and the OSC's inverses near a singularity stay float32
-    under `fast` too (envs/door/osc.py)."""
-    thesis = _dot_precisions(Door(physics="thesis"))
-    assert thesis["HIGHEST"] > 0 and thesis["DEFAULT"] == 0
-    fast = batched[0]
-    assert _dot_precisions(fast)["DEFAULT"] > 0  # `fast` keeps the default (a throughput choice)
-    s = jax.eval_shape(
-        lambda: osc.arm_state(fast.mjx_model, mjx.make_data(fast.mjx_model), fast.ix)
-    )
-    vec3, vec7 = (jax.ShapeDtypeStruct((n,), jnp.float32) for n in (3, 7))
+    what the CPU fidelity tests measure, through `Door.step` and through the physics step that
+    `MjxStepDoor` calls alone; every config resets in float32; and the controller (its goal, and
+    its inverses near a singularity) stays float32 under `fast` too (envs/door/osc.py)."""
+    key = jax.random.PRNGKey(0)
+    action = jax.ShapeDtypeStruct((7,), jnp.float32)
+    thesis, fast = Door(physics="thesis"), batched[0]
+    for env in (thesis, fast):
+        reset = dot_precisions(env.reset, key)
+        assert reset["HIGHEST"] > 0 and reset["DEFAULT"] == 0, env.config.physics
+    ref = dot_precisions(thesis.step, jax.eval_shape(thesis.reset, key), action)
+    assert ref["HIGHEST"] > 0 and ref["DEFAULT"] == 0
+    quick = dot_precisions(fast.step, jax.eval_shape(fast.reset, key), action)
+    assert quick["DEFAULT"] > 0  # `fast` keeps the default (a throughput choice)
+
+    cpu = MjxStepDoor(physics="thesis")
+    state = {k: jnp.asarray(getattr(cpu.d, k), jnp.float32) for k in cpu.STATE}
+    alone = dot_precisions(cpu._mjx_step, state, action, jnp.asarray(cpu.posture, jnp.float32))
+    assert alone["HIGHEST"] > 0 and alone["DEFAULT"] == 0
+
+    m = fast.mjx_model
+    s = jax.eval_shape(lambda: osc.arm_state(m, mjx.make_data(m), fast.ix))
+    vec3, vec6, vec7 = (jax.ShapeDtypeStruct((n,), jnp.float32) for n in (3, 6, 7))
     rot = jax.ShapeDtypeStruct((3, 3), jnp.float32)
-    law = jax.jit(osc.torques, static_argnums=0).lower(fast.osc, s, vec3, rot, vec7, vec7, vec7)
-    text = law.as_text()
-    assert text.count("precision = [HIGHEST") > 0 and "precision = [DEFAULT" not in text
+    law = dot_precisions(osc.torques, fast.osc, s, vec3, rot, vec7, vec7, vec7, static_argnums=0)
+    goal = dot_precisions(osc.set_goal, fast.osc, vec6, vec3, rot, rot, static_argnums=0)
+    for counts in (law, goal):
+        assert counts["HIGHEST"] > 0 and counts["DEFAULT"] == 0

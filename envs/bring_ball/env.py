@@ -25,7 +25,7 @@ from envs.bring_ball.contact_check import ContactPairs
 from envs.bring_ball.model import ModelIndex, load_model, n_substeps, physics_config
 from envs.bring_ball.observation import OBS_LAYOUT, observe, task_state
 from envs.bring_ball.reset import ResetConfig, initial_data
-from envs.solver_options import matmul_precision
+from envs.solver_options import RESET_PRECISION, matmul_precision
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,7 +96,7 @@ class BringBall(Env):
         key, rng = jax.random.split(key)
         # Positions only (kinematics): nothing touches at reset, so touch = 0, and the first
         # mjx.step runs the full forward pass anyway.
-        with matmul_precision(self.matmul_precision):
+        with matmul_precision(RESET_PRECISION):
             data, _ = initial_data(
                 self.ix, self._reset_cfg, self._reset_pairs, self.mjx_model, self._data0, key
             )

@@ -85,9 +85,10 @@ def is_valid(ix: ModelIndex, cfg: ResetConfig, pairs: ContactPairs, data) -> jax
 def initial_data(ix: ModelIndex, cfg: ResetConfig, pairs: ContactPairs, model, data0, key):
     """The mjx.Data of one reset, kinematics done, and whether a sampled candidate passed.
 
-    `model` is the env's mjx.Model (kinematics is the same in both configs), `data0` its blank
-    data. The fallback rides along as candidate K, always valid, so `argmax` picks it only when
-    no sampled candidate passes; one vmapped `mjx.kinematics` serves all K + 1. Pure, vmappable.
+    `model` is the env's mjx.Model (kinematics is the same in both configs, and on every backend:
+    resets run at float32, `solver_options.RESET_PRECISION`), `data0` its blank data. The
+    fallback rides along as candidate K, always valid, so `argmax` picks it only when no sampled
+    candidate passes; one vmapped `mjx.kinematics` serves all K + 1. Pure, vmappable.
     """
     qpos0 = data0.qpos
     keys = jax.random.split(key, cfg.num_candidates)

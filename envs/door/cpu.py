@@ -27,6 +27,7 @@ from envs.door.model import (
     set_door_pose_mujoco,
 )
 from envs.door.observation import GraspGeometry, observe, task_state
+from envs.solver_options import matmul_precision
 
 
 class CpuDoor:
@@ -120,7 +121,8 @@ class MjxStepDoor(CpuDoor):
 
         def step(state, action, posture):
             d = data0.replace(**state)
-            d = mjx.kinematics(env.model_for(d), d)  # the goal reads the eef
+            with matmul_precision(env.matmul_precision):  # as Door.step would have left it
+                d = mjx.kinematics(env.model_for(d), d)  # the goal reads the eef
             d = env.physics_step(d, action, posture)
             contact = d._impl.contact  # the contacts MJX kept (the cap's), within margin or not
             within = jnp.sum(contact.dist < contact.includemargin)

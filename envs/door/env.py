@@ -30,7 +30,7 @@ from envs.door import task as task_lib
 from envs.door.model import ModelIndex, load_model, physics_config, posed_model
 from envs.door.observation import OBS_LAYOUT, GraspGeometry, observe, task_state
 from envs.door.reset import ResetConfig, initial_data
-from envs.solver_options import matmul_precision
+from envs.solver_options import RESET_PRECISION, matmul_precision
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +93,7 @@ class Door(Env):
 
     def reset(self, key: jax.Array) -> State:
         key, rng = jax.random.split(key)
-        with matmul_precision(self.matmul_precision):
+        with matmul_precision(RESET_PRECISION):
             data, posture = initial_data(self.ix, self._reset_cfg, self.mjx_model, self._data0, key)
             reward, metrics, info = self.arrive(data, {"rng": rng, "posture": posture})
             obs = observe(self.ix, data)
@@ -102,8 +102,8 @@ class Door(Env):
         return State(data, obs, reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
+        data = self.physics_step(state.data, action, state.info["posture"])
         with matmul_precision(self.matmul_precision):
-            data = self.physics_step(state.data, action, state.info["posture"])
             reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
             obs = observe(self.ix, data)
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
@@ -113,7 +113,13 @@ class Door(Env):
         )
 
     def physics_step(self, d: mjx.Data, action: jax.Array, posture: jax.Array) -> mjx.Data:
-        """One action: OSC goal once, then `n_substeps` x (kinematics, OSC torques, step)."""
+        """One action: OSC goal once, then `n_substeps` x (kinematics, OSC torques, step), all
+        traced under the config's line search and product precision (`MjxStepDoor` calls it
+        directly, not through `step`)."""
+        with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
+            return self._physics_step(d, action, posture)
+
+    def _physics_step(self, d: mjx.Data, action: jax.Array, posture: jax.Array) -> mjx.Data:
         ix = self.ix
         m = self.model_for(d)
         action = jnp.clip(action, -1.0, 1.0)
@@ -143,9 +149,8 @@ class Door(Env):
             d = mjx.solve(m, d)
             return mjx.euler(m, d)
 
-        with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
-            d = jax.lax.fori_loop(0, self.n_substeps, substep, d)
-            return mjx.kinematics(m, d)
+        d = jax.lax.fori_loop(0, self.n_substeps, substep, d)
+        return mjx.kinematics(m, d)
 
     def model_for(self, d: mjx.Data) -> mjx.Model:
         """The MJX model with the door where `d` placed it (model.posed_model: under vmap, only

@@ -74,11 +74,13 @@ def orientation_error(desired: jax.Array, current: jax.Array) -> jax.Array:
 def set_goal(
     cfg: OscConfig, action: jax.Array, eef_pos: jax.Array, eef_rot: jax.Array, base_rot: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
-    """World-frame goal (position [3], rotation [3, 3]) from a 6-D delta action in [-1, 1]."""
+    """World-frame goal (position [3], rotation [3, 3]) from a 6-D delta action in [-1, 1]; its
+    products in float32 on every backend, as `torques`' are."""
     a = jnp.clip(action, -1.0, 1.0)
     dpos, dori = cfg.pos_scale * a[:3], cfg.ori_scale * a[3:6]
-    goal_pos = eef_pos + base_rot @ dpos
-    goal_rot = base_rot @ axis_angle_to_matrix(dori) @ base_rot.T @ eef_rot
+    with jax.default_matmul_precision("highest"):
+        goal_pos = eef_pos + base_rot @ dpos
+        goal_rot = base_rot @ axis_angle_to_matrix(dori) @ base_rot.T @ eef_rot
     return goal_pos, goal_rot
 
 
