@@ -72,10 +72,9 @@ probes)
   run bring_ball_breakdown 110 python -m benchmarks.step_breakdown --env bring_ball \
     --physics fast --models "$M" --num-envs 16384
   # The learner breakdown compiles four programs, three with the env: 150 s did not do on an H200.
-  run learner 300 python -m benchmarks.learner_breakdown --env bring_ball --physics fast \
+  # (`fidelity` at 4096 envs, once here too, is `scale`'s: the group must fit its 10 minutes.)
+  run learner 270 python -m benchmarks.learner_breakdown --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain
-  run fidelity 90 python -m benchmarks.env_throughput --model-dir "$M/bring_ball" \
-    --configs fidelity --num-envs 4096 --steps 20 --dm-control-steps 0
   ;;
 linesearch)
   # MJX's line search as a loop that stops when the batch has converged against MJX's scan
