@@ -70,13 +70,15 @@ def breakdown(learner: Learner, steps: int) -> dict[str, float]:
     }
 
 
-def learner_arguments(description: str) -> argparse.ArgumentParser:
-    """The arguments the learner diagnostics share: env, physics, models, envs, batch, agents."""
+def learner_arguments(description: str, num_envs: bool = True) -> argparse.ArgumentParser:
+    """The arguments the learner diagnostics share: env, physics, models, envs (where the
+    diagnostic steps envs), batch, agents."""
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--env", default="bring_ball", choices=sorted(envs.REGISTRY))
     p.add_argument("--physics", default="fast")
     p.add_argument("--models", default=None, help="exported models (envs.make_simulated)")
-    p.add_argument("--num-envs", type=int, default=4096)
+    if num_envs:
+        p.add_argument("--num-envs", type=int, default=4096)
     p.add_argument("--batch-size", type=int, default=4096)
     p.add_argument("--agents", nargs="+", default=["options-chain", "sac"])
     return p

@@ -88,7 +88,7 @@ def brax_sac_cost(obs_size: int, action_size: int, batch: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = learner_arguments(__doc__.splitlines()[0])
+    p = learner_arguments(__doc__.splitlines()[0], num_envs=False)  # an update sees no env batch
     p.add_argument("--preset", default="fast")
     p.add_argument("--no-brax", action="store_true", help="leave Brax's SAC out")
     args = p.parse_args(argv)
