@@ -16,10 +16,9 @@ def group_limits() -> dict[str, list[int]]:
         if label:
             current = groups.setdefault(label.group(1), [])
             continue
-        limit = re.search(r"\brun \S+ (?:\d+|\"\$\{\w+:-(\d+)\}\")", line)
+        limit = re.search(r"\brun \S+ (?:\"\$\{\w+:-)?(\d+)", line)
         if current is not None and limit:
-            value = limit.group(1) or re.search(r"\brun \S+ (\d+)", line).group(1)
-            current.append(int(value))
+            current.append(int(limit.group(1)))
     return groups
 
 
