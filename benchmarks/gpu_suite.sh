@@ -130,10 +130,9 @@ precision)
     --num-envs 8192 --steps 20 --variants fast fast+highest
   run gpu_fidelity 120 python -m envs.bring_ball.fidelity --model-dir "$M/bring_ball" \
     --num-envs 8 --steps 100 --cpu-envs 4
-  # And bring_ball's cap of 16 contacts against 8 (at most 8 within margin in the scripted
-  # grasps, 7 under random actions; the door gained 1.087x from the same cut on one H200).
-  run bring_ball_cap8 120 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
-    --num-envs 16384 --steps 50 --variants fast fast+cap8
+  # And bring_ball's cap of 8 contacts (`fast` since 2026-12-17) against its former 16.
+  run bring_ball_cap16 120 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 50 --variants fast fast+cap16
   ;;
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the

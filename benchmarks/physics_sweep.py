@@ -8,8 +8,9 @@ ratios between them are like for like. The variants:
 - `elliptic` (dm_control's cone; `fast` uses pyramidal): MJX's Newton solver with elliptic
   cones builds a per-contact cone Hessian; pyramidal cones have more rows (2·(condim-1) per
   contact) but only scalar constraints.
-- `capK` / `uncapped` (`max_contact_points`; `fast` keeps 16): MJX tests every pair but passes
-  only the K nearest contacts to the solver. Exact while at most K contacts are within margin at
+- `capK` / `uncapped` (`max_contact_points`; bring_ball's `fast` keeps 8, 16 until 2026-12-17,
+  so its earlier rows named `fast` kept 16 and `fast+cap8` is the `fast` of now): MJX tests
+  every pair but passes only the K nearest contacts to the solver. Exact while at most K contacts are within margin at
   once (`python -m envs.bring_ball.fidelity --grasp N` counts them).
 - `itI/L`: Newton iterations / line-search iterations (`fast`: 5/5; 10/10 until 2026-12-15, so
   earlier rows named `fast` and `fast+dt5` in results.jsonl ran 10/10, and `fast+it5/5` is the
@@ -59,8 +60,9 @@ BRING_BALL_VARIANTS = {
     "fast+elliptic+uncapped": {"cone": "elliptic", "max_contact_points": None},  # `fast` before
     "fast+elliptic": {"cone": "elliptic"},
     "fast+uncapped": {"max_contact_points": None},
-    "fast+cap8": {"max_contact_points": 8},
+    "fast+cap8": {"max_contact_points": 8},  # `fast` since 2026-12-17 (the name stays for old rows)
     "fast+cap12": {"max_contact_points": 12},
+    "fast+cap16": {"max_contact_points": 16},  # `fast` before 2026-12-17
     "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # `fast` before 2026-12-15
     "fast+dt5": {"timestep": 0.005},
     "fast+while-ls": {"linesearch": "while"},

@@ -34,11 +34,13 @@ Two physics configs (`PHYSICS`), picked by name:
   trajectories to three digits against `fidelity`, the same scripted grasp rate, 1.29x the
   env steps/s on the CPU; 4/8 made CPU MuJoCo's scripted grasps fail more often
   (docs/bring_ball.md). Pyramidal friction cones (MuJoCo's default; dm_control picks
-  elliptic), and MJX's `max_contact_points` cap of 16: every pair is still tested, but only the
-  16 nearest of the 49 candidate contacts enter the solver (nefc 72 instead of 251). Exact as
-  long as no more than 16 contacts are within margin at once; scripted grasps and random
-  flailing reach 8 (`python -m envs.bring_ball.fidelity --grasp N`). On the CPU the two cut the
-  physics step's time 6× (benchmarks/physics_sweep.py measures it per variant). The measured
+  elliptic), and MJX's `max_contact_points` cap of 8: every pair is still tested, but only the
+  8 nearest of the 49 candidate contacts enter the solver (nefc 40 instead of 251). Exact as
+  long as no more than 8 contacts are within margin at once; scripted grasps reach 8 and random
+  flailing 7 (`python -m envs.bring_ball.fidelity --grasp N`), and the scripted grasp rate is
+  that of a cap of 16 (16 until 2026-12-17: 1.41x the env steps/s at 16384 envs on one H200 for
+  8). On the CPU cones and cap cut the physics step's time 6× (benchmarks/physics_sweep.py
+  measures it per variant). The measured
   deviation from `fidelity` is in docs/bring_ball.md.
 """
 
@@ -119,7 +121,7 @@ PHYSICS: dict[str, PhysicsConfig] = {
         ls_iterations=5,
         prune_contacts=True,
         cone="pyramidal",
-        max_contact_points=16,
+        max_contact_points=8,
     ),
 }
 
