@@ -76,7 +76,7 @@ def _make_rollout(env, batched, steps):
                 subtask_rewards=s.info["subtask_rewards"], stage_values=s.info["stage_values"],
                 count_cell=s.info["count_cell"],
             )  # fmt: skip
-            c = s.data._impl.contact  # the contacts the solver saw (fast: the nearest 16)
+            c = s.data._impl.contact  # the contacts the solver saw (fast: the nearest 8)
             out["contact_slack"] = (c.dist - c.includemargin).max(-1)
             return s, out
 
@@ -400,11 +400,26 @@ def test_a_seed_vmap_of_the_batched_env_is_one_flat_batch(fast, resets):
 
 
 def test_contact_cap_never_drops_a_touching_contact(fast, rollout):
-    """`fast` passes only the 16 nearest contacts to the solver: exact while one of them (the
-    farthest) is still outside its margin, so no contact within margin was left out."""
-    assert fast.mj_model.nnumeric == 1  # the cap is set
+    """`fast` passes only the nearest 8 contacts to the solver: exact while no more than 8 are
+    within margin at once. CPU MuJoCo, which has no cap, counts them in every state of the
+    rollout; the scripted grasps bring 8 within margin at once, so a cap of 7 fails here."""
+    m = fast.mj_model
+    assert m.nnumeric == 1 and m.numeric(0).name == "max_contact_points"
+    cap = int(m.numeric_data[0])
     _, traj = rollout
-    assert traj["contact_slack"].min() > 0.0, traj["contact_slack"].min()
+    d = mujoco.MjData(m)
+    within = np.zeros(traj["qpos"].shape[:2], int)
+    for t, i in np.ndindex(*within.shape):
+        for f in DATA_FIELDS:
+            getattr(d, f)[:] = traj[f][t, i]
+        mujoco.mj_fwdPosition(m, d)
+        c = d.contact[: d.ncon]
+        within[t, i] = np.sum(c.dist < c.includemargin)
+    assert within.max() <= cap, within.max(0)
+    assert within[:, SCRIPTED].max() == 8, within.max(0)  # the test sees a full grasp
+    # MJX saw the same: where fewer than `cap` are within margin, its farthest kept one is
+    # outside (one fewer: MJX's contacts are a substep older than the state recorded).
+    assert (traj["contact_slack"][within < cap - 1] > 0).all()
 
 
 def test_reward_identity(rollout):
