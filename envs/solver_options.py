@@ -30,6 +30,9 @@ def check_matmul_precision(value: str | None, owner: str) -> str | None:
 # distribution (which candidate passes the penetration test, the arm's kinematics) is then the
 # same for every physics config on every backend; envs.bring_ball.fidelity relies on it.
 RESET_PRECISION = "highest"
+# The door's controller is float32 under every config: near a singularity TF32 inputs would put
+# errors at its pivot floor (envs/door/osc.py: `torques`).
+CONTROLLER_PRECISION = "highest"
 
 
 def matmul_precision(value: str | None):

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from envs.small_linalg import spd_inverse
+from envs.solver_options import CONTROLLER_PRECISION, matmul_precision
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,7 +79,7 @@ def set_goal(
     products in float32 on every backend, as `torques`' are."""
     a = jnp.clip(action, -1.0, 1.0)
     dpos, dori = cfg.pos_scale * a[:3], cfg.ori_scale * a[3:6]
-    with jax.default_matmul_precision("highest"):
+    with matmul_precision(CONTROLLER_PRECISION):
         goal_pos = eef_pos + base_rot @ dpos
         goal_rot = base_rot @ axis_angle_to_matrix(dori) @ base_rot.T @ eef_rot
     return goal_pos, goal_rot
@@ -128,7 +129,7 @@ def torques(
     with. Its products are float32 on every backend, whatever the physics' `matmul_precision`:
     near a singularity J M⁻¹ Jᵀ has eigenvalues 1e-8 of its largest, and TF32's 10-bit inputs
     (a GPU's default) would put errors of 1e-3 of the largest into them, at the pivot floor."""
-    with jax.default_matmul_precision("highest"):
+    with matmul_precision(CONTROLLER_PRECISION):
         return _torques(cfg, s, goal_pos, goal_rot, posture, low, high, inverses)
 
 
