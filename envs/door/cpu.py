@@ -123,9 +123,7 @@ class MjxStepDoor(CpuDoor):
             d = data0.replace(**state)
             with matmul_precision(env.matmul_precision):  # as Door.step would have left it
                 d = mjx.kinematics(env.model_for(d), d)  # the goal reads the eef
-            d = env.physics_step(d, action, posture)
-            contact = d._impl.contact  # the contacts MJX kept (the cap's), within margin or not
-            within = jnp.sum(contact.dist < contact.includemargin)
+            d, within = env.physics_step(d, action, posture, count_contacts=True)
             return {k: getattr(d, k) for k in self.STATE}, within
 
         self._mjx_step = jax.jit(step)
@@ -139,5 +137,5 @@ class MjxStepDoor(CpuDoor):
             getattr(d, k)[:] = np.asarray(v)
         d.time += self.n_substeps * m.opt.timestep
         mujoco.mj_kinematics(m, d)  # as `CpuDoor.step` ends
-        # Counted after each control step's last physics step (CPU MuJoCo's count: every step).
+        # Counted at every physics step, as CPU MuJoCo's count is (of the contacts MJX kept).
         self.peak_contacts = max(self.peak_contacts, int(within))

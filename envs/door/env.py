@@ -112,14 +112,17 @@ class Door(Env):
             data=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info
         )
 
-    def physics_step(self, d: mjx.Data, action: jax.Array, posture: jax.Array) -> mjx.Data:
+    def physics_step(
+        self, d: mjx.Data, action: jax.Array, posture: jax.Array, count_contacts: bool = False
+    ):
         """One action: OSC goal once, then `n_substeps` x (kinematics, OSC torques, step), all
         traced under the config's line search and product precision (`MjxStepDoor` calls it
-        directly, not through `step`)."""
+        directly, not through `step`). With `count_contacts`, (data, the most contacts within
+        margin at once over the substeps, of those MJX kept) instead of data."""
         with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
-            return self._physics_step(d, action, posture)
+            return self._physics_step(d, action, posture, count_contacts)
 
-    def _physics_step(self, d: mjx.Data, action: jax.Array, posture: jax.Array) -> mjx.Data:
+    def _physics_step(self, d, action, posture, count_contacts=False):
         ix = self.ix
         m = self.model_for(d)
         action = jnp.clip(action, -1.0, 1.0)
@@ -128,8 +131,12 @@ class Door(Env):
         grip_delta = -self.config.grip_speed * jnp.sign(action[6])
         arm_act, grip_act = jnp.asarray(ix.arm_actuators), jnp.asarray(ix.gripper_actuators)
 
-        def substep(_, d):
+        def substep(_, carry):
+            d, peak = carry
             d = mjx.fwd_position(m, d)
+            if count_contacts:  # the contacts this substep's solve sees
+                c = d._impl.contact
+                peak = jnp.maximum(peak, jnp.sum(c.dist < c.includemargin))
             d = mjx.fwd_velocity(m, d)
             tau = osc.torques(
                 self.osc, osc.arm_state(m, d, ix), *goal, posture,
@@ -147,10 +154,11 @@ class Door(Env):
             d = mjx.fwd_actuation(m, d)
             d = mjx.fwd_acceleration(m, d)
             d = mjx.solve(m, d)
-            return mjx.euler(m, d)
+            return mjx.euler(m, d), peak
 
-        d = jax.lax.fori_loop(0, self.n_substeps, substep, d)
-        return mjx.kinematics(m, d)
+        d, peak = jax.lax.fori_loop(0, self.n_substeps, substep, (d, jnp.int32(0)))
+        d = mjx.kinematics(m, d)
+        return (d, peak) if count_contacts else d
 
     def model_for(self, d: mjx.Data) -> mjx.Model:
         """The MJX model with the door where `d` placed it (model.posed_model: under vmap, only

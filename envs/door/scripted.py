@@ -123,8 +123,7 @@ def opener_table(
     mean of the episodes' max Φ_task, and the most contacts at once (MJX's `max_contact_points`
     keeps the deepest that many: a cap at or above it changes nothing here). A faster config
     keeps the task only if these hold. With `mjx`, each control step is the MJX env's
-    (`MjxStepDoor`: its contact cap applies; contacts are then counted after each control step's
-    last physics step)."""
+    (`MjxStepDoor`: its contact cap applies, so the count is at most the cap)."""
     import jax
 
     from envs.door.cpu import CpuDoor, MjxStepDoor
