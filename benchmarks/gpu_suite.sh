@@ -42,7 +42,7 @@ goals)
   run door 110 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
     --num-envs 8192 --steps 20 --variants fast
   run fidelity 150 python -m benchmarks.env_throughput --model-dir "$M/bring_ball" \
-    --configs fidelity --num-envs 16384 --steps 10 --dm-control-steps 0
+    --configs fidelity --num-envs 16384 --steps 50 --dm-control-steps 0
   run train 170 python -m benchmarks.train_throughput --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 4 \
     --agents options-chain

@@ -11,8 +11,8 @@ ratios between them are like for like. The variants:
 - `capK` / `uncapped` (`max_contact_points`; bring_ball's `fast` keeps 8, 16 until 2026-12-17,
   so its earlier rows named `fast` kept 16 and `fast+cap8` is the `fast` of now): MJX tests
   every pair but passes only the K nearest contacts to the solver. Exact while at most K
-  contacts are within margin at once (`python -m envs.bring_ball.fidelity --grasp N` counts
-  them).
+  contacts are within margin at once (`--variants fast+uncapped --steps 0 --grasp N` counts
+  them without a cap).
 - `itI/L`: Newton iterations / line-search iterations (`fast`: 5/5; 10/10 until 2026-12-15, so
   earlier rows named `fast` and `fast+dt5` in results.jsonl ran 10/10, and `fast+it5/5` is the
   `fast` of now).

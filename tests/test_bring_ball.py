@@ -77,7 +77,7 @@ def _make_rollout(env, batched, steps):
                 count_cell=s.info["count_cell"],
             )  # fmt: skip
             c = s.data._impl.contact  # the contacts the solver saw (fast: the nearest 8)
-            out["contact_slack"] = (c.dist - c.includemargin).max(-1)
+            out["contact_within"] = jnp.sum(c.dist < c.includemargin, -1)
             return s, out
 
         return jax.lax.scan(body, state, jax.random.split(key, steps))
@@ -399,27 +399,34 @@ def test_a_seed_vmap_of_the_batched_env_is_one_flat_batch(fast, resets):
     np.testing.assert_allclose(by_seed.obs.reshape(4, -1), one_batch.obs, atol=1e-5)
 
 
-def test_contact_cap_never_drops_a_touching_contact(fast, rollout):
+def test_contact_cap_never_drops_a_touching_contact(fast, roll_start, rollout):
     """`fast` passes only the nearest 8 contacts to the solver: exact while no more than 8 are
-    within margin at once. CPU MuJoCo, which has no cap, counts them in every state of the
-    rollout; the scripted grasps bring 8 within margin at once, so a cap of 7 fails here."""
+    within margin at once. CPU MuJoCo, which has no cap, replays every control step of the
+    rollout from its recorded start and counts them at each of its physics steps; the scripted
+    grasps bring 8 within margin at once, so a cap of 7 fails here."""
     m = fast.mj_model
     assert m.nnumeric == 1 and m.numeric(0).name == "max_contact_points"
-    cap = int(m.numeric_data[0])
+    cap, n_sub = int(m.numeric_data[0]), model.n_substeps(m)
     _, traj = rollout
+    start = {f: np.asarray(getattr(roll_start.data, f)) for f in DATA_FIELDS}
     d = mujoco.MjData(m)
-    within = np.zeros(traj["qpos"].shape[:2], int)
-    for t, i in np.ndindex(*within.shape):
+    peak = np.zeros(traj["qpos"].shape[:2], int)  # [T, E]: the most within margin in the step
+    last = np.zeros_like(peak)  # at the step's last physics step: the contacts MJX recorded
+    for i, t in np.ndindex(*peak.shape[::-1]):  # env by env: the warm start is the env's own
         for f in DATA_FIELDS:
-            getattr(d, f)[:] = traj[f][t, i]
-        mujoco.mj_fwdPosition(m, d)
-        c = d.contact[: d.ncon]
-        within[t, i] = np.sum(c.dist < c.includemargin)
-    assert within.max() <= cap, within.max(0)
-    assert within[:, SCRIPTED].max() == 8, within.max(0)  # the test sees a full grasp
-    # MJX saw the same: where fewer than `cap` are within margin, its farthest kept one is
-    # outside (one fewer: MJX's contacts are a substep older than the state recorded).
-    assert (traj["contact_slack"][within < cap - 1] > 0).all()
+            getattr(d, f)[:] = traj[f][t - 1, i] if t else start[f][i]
+        d.ctrl[:] = np.clip(traj["action"][t, i], -1.0, 1.0)
+        for _ in range(n_sub):
+            mujoco.mj_step(m, d)  # d.contact: what this physics step's solve saw
+            c = d.contact[: d.ncon]
+            last[t, i] = np.sum(c.dist < c.includemargin)
+            peak[t, i] = max(peak[t, i], last[t, i])
+    assert peak.max() <= cap, peak.max(0)
+    assert peak[:, SCRIPTED].max() == cap, peak.max(0)  # the test sees a grasp at the cap
+    # MJX kept the same contacts within margin from the same states, but for a contact at the
+    # margin's edge now and then (float32 against float64: 9 of 1200 in the grasp, 2026-12-17).
+    diff = traj["contact_within"] - np.minimum(last, cap)
+    assert np.abs(diff).max() <= 1 and (diff == 0).mean() > 0.98, np.argwhere(diff != 0)[:5]
 
 
 def test_reward_identity(rollout):

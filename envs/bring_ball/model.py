@@ -36,11 +36,12 @@ Two physics configs (`PHYSICS`), picked by name:
   (docs/bring_ball.md). Pyramidal friction cones (MuJoCo's default; dm_control picks
   elliptic), and MJX's `max_contact_points` cap of 8: every pair is still tested, but only the
   8 nearest of the 49 candidate contacts enter the solver (nefc 40 instead of 251). Exact as
-  long as no more than 8 contacts are within margin at once; scripted grasps reach 8 and random
-  flailing 7 (`python -m envs.bring_ball.fidelity --grasp N`), and the scripted grasp rate is
-  that of a cap of 16 (16 until 2026-12-17: 1.41x the env steps/s at 16384 envs on one H200 for
-  8). On the CPU cones and cap cut the physics step's time 6× (benchmarks/physics_sweep.py
-  measures it per variant). The measured
+  long as no more than 8 contacts are within margin at once; scripted grasps and random
+  flailing reach 8 (`python -m benchmarks.physics_sweep --variants fast+uncapped --steps 0
+  --grasp N` counts them without a cap), and the scripted grasp rate is that of a cap of 16 (16
+  until 2026-12-17: 1.41x the env steps/s at 16384 envs on one H200 for 8). On the CPU the cones
+  and the cap of 16 cut the physics step's time 6× (benchmarks/physics_sweep.py measures it per
+  variant). The measured
   deviation from `fidelity` is in docs/bring_ball.md.
 """
 

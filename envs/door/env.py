@@ -114,7 +114,7 @@ class Door(Env):
 
     def physics_step(
         self, d: mjx.Data, action: jax.Array, posture: jax.Array, count_contacts: bool = False
-    ):
+    ) -> mjx.Data | tuple[mjx.Data, jax.Array]:
         """One action: OSC goal once, then `n_substeps` x (kinematics, OSC torques, step), all
         traced under the config's line search and product precision (`MjxStepDoor` calls it
         directly, not through `step`). With `count_contacts`, (data, the most contacts within
@@ -122,7 +122,9 @@ class Door(Env):
         with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
             return self._physics_step(d, action, posture, count_contacts)
 
-    def _physics_step(self, d, action, posture, count_contacts=False):
+    def _physics_step(
+        self, d: mjx.Data, action: jax.Array, posture: jax.Array, count_contacts: bool = False
+    ) -> mjx.Data | tuple[mjx.Data, jax.Array]:
         ix = self.ix
         m = self.model_for(d)
         action = jnp.clip(action, -1.0, 1.0)
