@@ -41,8 +41,7 @@ Two physics configs (`PHYSICS`), picked by name:
   --grasp N` counts them without a cap), and the scripted grasp rate is that of a cap of 16 (16
   until 2026-12-17: 1.41x the env steps/s at 16384 envs on one H200 for 8). On the CPU the cones
   and the cap of 16 cut the physics step's time 6× (benchmarks/physics_sweep.py measures it per
-  variant). The measured
-  deviation from `fidelity` is in docs/bring_ball.md.
+  variant). The measured deviation from `fidelity` is in docs/bring_ball.md.
 """
 
 from __future__ import annotations
