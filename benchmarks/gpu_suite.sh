@@ -7,6 +7,7 @@
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
+#   bash benchmarks/gpu_suite.sh graphs LOGDIR   # XLA's command buffers for whole loops (CUDA graphs)
 #   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the door's cap and stages
 #   bash benchmarks/gpu_suite.sh profile LOGDIR  # the learner's kernels by scope; the door's goal sizes
 #   bash benchmarks/gpu_suite.sh precision LOGDIR  # the physics' products in TF32 or float32; bring_ball's cap
@@ -19,7 +20,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, linesearch, xla, triage, profile, precision or reproduce}
+group=${1:?goals, peer, scale, probes, linesearch, xla, graphs, triage, profile, precision or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -102,6 +103,24 @@ xla)
     benchmarks.physics_sweep --env door --model-dir "$M/door" --num-envs 8192 --steps 20 \
     --variants fast
   ;;
+graphs)
+  # XLA's command buffers (CUDA graphs) for whole loops: by default XLA records fusions and
+  # library calls into graphs but launches each iteration of a while loop (every scan: the
+  # chunk, MJX's substeps and solver iterations) kernel by kernel from the host. WHILE and
+  # CONDITIONAL record the loops too. bring_ball's env step and the options chain's training
+  # step, each without the flag, then with it (read when the process starts: a process each).
+  G=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+  run graphs_env_off 100 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 50 --variants fast
+  XLA_FLAGS=$G run graphs_env_on 100 python -m benchmarks.physics_sweep \
+    --model-dir "$M/bring_ball" --num-envs 16384 --steps 50 --variants fast
+  run graphs_train_off 150 python -m benchmarks.train_throughput --env bring_ball --physics fast \
+    --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 4 \
+    --agents options-chain
+  XLA_FLAGS=$G run graphs_train_on 150 python -m benchmarks.train_throughput --env bring_ball \
+    --physics fast --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 4 \
+    --agents options-chain
+  ;;
 triage)
   # One slot for what decides the env goals' next step: bring_ball at twice the envs, the door
   # at twice the envs with its cap of 8 contacts (`fast`) and its former 12, and where the door's
@@ -142,10 +161,11 @@ reproduce)
   # checkpoints (replay buffers: GBs) are dropped and the rest packed into one archive
   # (LOGDIR/repro_ENV.tgz), so that a copy of LOGDIR only two folders deep keeps all of it.
   # REPRO_LIMIT_S (default 570) bounds the command, compiles and videos included; the archive
-  # step after it needs some seconds of the 10-minute slot too. REPRO_TRAIN_S: training seconds.
+  # step after it needs some seconds of the 10-minute slot too. REPRO_TRAIN_S: training seconds
+  # per agent; REPRO_AGENTS: the agents (default all three), e.g. "options-chain" for one longer run.
   env=${3:-bring_ball}
   MUJOCO_GL=egl run "reproduce_$env" "${REPRO_LIMIT_S:-570}" python -m experiments.reproduce \
-    --env "$env" --seeds 3 \
+    --env "$env" --seeds 3 --agents ${REPRO_AGENTS:-options-chain option-critic sac} \
     --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-180}" --out "$logs/repro_$env" --models "$M" \
     --chunk-steps 100 --eval-episodes 4 --checkpoint-every 1000000 --no-tensorboard \
     --video --override buffer_size=300000
@@ -155,7 +175,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, triage, profile, precision, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, graphs, triage, profile, precision, reproduce)" >&2
   exit 2
   ;;
 esac
