@@ -12,10 +12,12 @@ reach and place, all of grasp), and fixed termination probabilities:
 - β = 0.5 for every option: where the thesis initialises β and where the termination entropy
   κ_ω H(β) (Eq. 3.9) pulls it wherever the option values agree;
 - reach's β an oracle (1 within `CLOSE_DISTANCE` of the ball, else 0: hand over at the ball),
-  with grasp's β constant, from 0.5 down to 0 (grasp never ends: the gate's closing time).
+  with grasp's β constant, from 0.5 down to 0 (grasp never ends: the gate's closing time), and
+  then place's β lowered too (place carries the ball only while it lasts).
 
-Per setting: the envs whose gate opened, the median max Φ_task, the grasp option's runs (mean
-and longest), and how many grasp steps in a row the gate took to open where it did.
+Per setting: the envs whose gate opened, those that brought the ball (max Φ_task > 100, as the
+scripted controller's success in `fidelity.py`), the mean max Φ_task, the grasp option's runs
+(mean and longest), and how many grasp steps in a row the gate took to open where it did.
 
     python -m envs.bring_ball.handover --num-envs 16 --steps 500
 """
@@ -41,6 +43,8 @@ SETTINGS = (
     ("reach oracle, grasp 0.1", 0.0, 1.0, 0.1, 0.5),
     ("reach oracle, grasp 0.05", 0.0, 1.0, 0.05, 0.5),
     ("reach oracle, grasp 0", 0.0, 1.0, 0.0, 0.5),
+    ("reach oracle, grasp 0.05, place 0.05", 0.0, 1.0, 0.05, 0.05),
+    ("reach oracle, grasp 0.05, place 0", 0.0, 1.0, 0.05, 0.0),
 )
 
 
@@ -108,9 +112,10 @@ def chain_rollout(env: BringBall, keys: jax.Array, betas: jax.Array, steps: int)
 
 def table(out: dict, names: list[str]) -> str:
     rows = [
-        "| termination probabilities | envs with a grasp | median max Φ_task | grasp runs: mean, "
-        "longest | grasp steps in a row to the gate (median) |",
-        "| --- | --- | --- | --- | --- |",
+        "| termination probabilities | envs with a grasp | envs bringing the ball (max Φ_task > "
+        "100) | mean max Φ_task | grasp runs: mean, longest | grasp steps in a row to the gate "
+        "(median) |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     for i, name in enumerate(names):
         opened, n = out["opened"][i], out["opened"][i].size
@@ -118,7 +123,8 @@ def table(out: dict, names: list[str]) -> str:
         at = out["opened_after"][i][out["opened_after"][i] > 0]
         after = np.median(at) if at.size else float("nan")
         rows.append(
-            f"| {name} | {int(opened.sum())}/{n} | {np.median(out['max_phi'][i]):.1f} | "
+            f"| {name} | {int(opened.sum())}/{n} | {int((out['max_phi'][i] > 100).sum())}/{n} | "
+            f"{out['max_phi'][i].mean():.1f} | "
             f"{mean_run:.1f}, {int(out['longest_grasp_run'][i].max())} | {after:.0f} |"
         )
     return "\n".join(rows)
