@@ -566,3 +566,20 @@ def test_fidelity_physics_asks_for_float32_products(fast, fidelity, dot_precisio
     quick = dot_precisions(fast.step, jax.eval_shape(fast.reset, key), action)
     assert ref["HIGHEST"] > 0 and ref["DEFAULT"] == 0
     assert quick["DEFAULT"] > 0  # `fast` keeps the default (a throughput choice)
+
+
+def test_handover_counts_the_chains_option_runs(fast):
+    """envs.bring_ball.handover's bookkeeping on settings whose answer is known: β = 1 everywhere
+    runs every option for one step in turn (grasp every third step, runs of 1), β = 0 keeps
+    reach for the whole episode (no grasp run)."""
+    from envs.bring_ball.handover import chain_rollout
+
+    steps = 30
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    out = chain_rollout(fast, keys, jnp.asarray([[1.0] * 4, [0.0] * 4]), steps)
+    np.testing.assert_array_equal(out["grasp_runs"][0], [steps // 3] * 2)
+    np.testing.assert_array_equal(out["grasp_steps"][0], [steps // 3] * 2)
+    np.testing.assert_array_equal(out["longest_grasp_run"][0], [1, 1])
+    np.testing.assert_array_equal(out["grasp_runs"][1], [0, 0])
+    np.testing.assert_array_equal(out["longest_grasp_run"][1], [0, 0])
+    assert not out["opened"].any()  # 30 steps from reset are too few to reach and close
