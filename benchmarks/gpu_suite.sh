@@ -104,11 +104,12 @@ xla)
     --variants fast
   ;;
 graphs)
-  # XLA's command buffers (CUDA graphs) for whole loops: by default XLA records fusions and
-  # library calls into graphs but launches each iteration of a while loop (every scan: the
-  # chunk, MJX's substeps and solver iterations) kernel by kernel from the host. WHILE and
-  # CONDITIONAL record the loops too. bring_ball's env step and the options chain's training
-  # step, each without the flag, then with it (read when the process starts: a process each).
+  # XLA's command buffers (CUDA graphs) for whole loops: by default XLA records runs of fusions
+  # and library calls as graphs but drives every while loop (each scan: the chunk, MJX's
+  # substeps and solver iterations) from the host, reading the predicate back and launching the
+  # body once per iteration. WHILE and CONDITIONAL put the loops into the graphs too.
+  # bring_ball's env step and the options chain's training step, each without the flag, then
+  # with it (read when the process starts: a process each).
   G=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   run graphs_env_off 100 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 50 --variants fast
