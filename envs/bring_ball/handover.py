@@ -31,10 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.bring_ball.env import BringBall, BringBallConfig
-from envs.bring_ball.options import GRIPPER_DIM, grasp_default, make_place_default, reach_default
 from envs.bring_ball.scripted import CLOSE_DISTANCE, scripted_action
+from seqsoac_jax.options import AgentSpec, chain_next
 
-REACH, GRASP, PLACE = 0, 1, 2
 # (name, β_reach away from the ball, β_reach at the ball, β_grasp, β_place)
 SETTINGS = (
     ("beta 0.5 everywhere", 0.5, 0.5, 0.5, 0.5),
@@ -53,16 +52,15 @@ def chain_rollout(env: BringBall, keys: jax.Array, betas: jax.Array, steps: int)
     β_reach near, β_grasp, β_place): per setting and env [S, E], whether the gate opened, the
     max Φ_task, the grasp runs' count, total and longest length, and the length of the grasp run
     in which the gate first opened under grasp (0 where it never did)."""
-    place_default = make_place_default()
+    spec = AgentSpec.from_env(env, "options-chain")  # the learner's masks and default actions
+    grasp, place = spec.names.index("grasp"), spec.names.index("place")
     e = jnp.arange(keys.shape[0])
 
     def actions(s, option):
+        """Algorithm 4 line 2 with the controller's action in the actors' place."""
         script = jax.vmap(lambda st: scripted_action(env, st))(s)
-        obs, sv = s.obs, s.info["stage_values"]
-        reach = script.at[:, GRIPPER_DIM].set(jax.vmap(reach_default)(obs, sv)[:, GRIPPER_DIM])
-        place = script.at[:, GRIPPER_DIM].set(jax.vmap(place_default)(obs, sv)[:, GRIPPER_DIM])
-        grasp = jax.vmap(grasp_default)(obs, sv)
-        return jnp.stack([reach, grasp, place], axis=1)[e, option]
+        defaults = jax.vmap(spec.default_actions)(s.obs, s.info["stage_values"])  # [E, N, A]
+        return spec.combine(option, script, defaults[e, option])
 
     def one_setting(beta):
         state = jax.vmap(env.reset)(keys)
@@ -76,9 +74,9 @@ def chain_rollout(env: BringBall, keys: jax.Array, betas: jax.Array, steps: int)
             task = jax.vmap(env.task_state)(s2.data)
             near = jnp.linalg.norm(task["grasp"] - task["ball"], axis=-1) < CLOSE_DISTANCE
             b = jnp.where(near, beta[1], beta[0])
-            b = jnp.where(option == GRASP, beta[2], jnp.where(option == PLACE, beta[3], b))
+            b = jnp.where(option == grasp, beta[2], jnp.where(option == place, beta[3], b))
             terminate = jax.random.uniform(k, b.shape) < b
-            in_grasp = option == GRASP
+            in_grasp = option == grasp
             run = jnp.where(in_grasp, run + 1, 0)
             gate = s2.info["stage_values"][:, 1] > 0.5
             was = s.info["stage_values"][:, 1] > 0.5
@@ -89,7 +87,7 @@ def chain_rollout(env: BringBall, keys: jax.Array, betas: jax.Array, steps: int)
             runs, total = runs + ended, total + ended * run
             longest = jnp.maximum(longest, run)
             run = jnp.where(ended, 0, run)
-            option = jnp.where(terminate, (option + 1) % 3, option)
+            option = jnp.where(terminate, chain_next(option, spec.num_options), option)
             max_phi = jnp.maximum(max_phi, s2.metrics["task_potential"])
             return (s2, option, run, runs, total, longest, opened_at, opened, max_phi), None
 
