@@ -102,7 +102,7 @@ class Door(Env):
         return State(data, obs, reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        data = self.physics_step(state.data, action, state.info["posture"])
+        data, _ = self.physics_step(state.data, action, state.info["posture"])
         with matmul_precision(self.matmul_precision):
             reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
             obs = observe(self.ix, data)
@@ -114,17 +114,17 @@ class Door(Env):
 
     def physics_step(
         self, d: mjx.Data, action: jax.Array, posture: jax.Array, count_contacts: bool = False
-    ) -> mjx.Data | tuple[mjx.Data, jax.Array]:
+    ) -> tuple[mjx.Data, jax.Array]:
         """One action: OSC goal once, then `n_substeps` x (kinematics, OSC torques, step), all
         traced under the config's line search and product precision (`MjxStepDoor` calls it
-        directly, not through `step`). With `count_contacts`, (data, the most contacts within
-        margin at once over the substeps, of those MJX kept) instead of data."""
+        directly, not through `step`). Returns (data, peak): with `count_contacts`, peak is the
+        most contacts within margin at once over the substeps, of those MJX kept; else 0."""
         with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
             return self._physics_step(d, action, posture, count_contacts)
 
     def _physics_step(
         self, d: mjx.Data, action: jax.Array, posture: jax.Array, count_contacts: bool = False
-    ) -> mjx.Data | tuple[mjx.Data, jax.Array]:
+    ) -> tuple[mjx.Data, jax.Array]:
         ix = self.ix
         m = self.model_for(d)
         action = jnp.clip(action, -1.0, 1.0)
@@ -160,7 +160,7 @@ class Door(Env):
 
         d, peak = jax.lax.fori_loop(0, self.n_substeps, substep, (d, jnp.int32(0)))
         d = mjx.kinematics(m, d)
-        return (d, peak) if count_contacts else d
+        return d, peak
 
     def model_for(self, d: mjx.Data) -> mjx.Model:
         """The MJX model with the door where `d` placed it (model.posed_model: under vmap, only
