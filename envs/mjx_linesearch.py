@@ -20,7 +20,9 @@ and `benchmarks/physics_sweep.py` times both (`+while-ls`, `+scan-ls`).
 
 `mode()` installs the wrapper of `_while_loop_scan` on first use. The mode is read when MJX's
 solver is traced, and is no part of any jit cache key: set it inside the function that is
-traced (as the envs' steps do), never around a call of an already jitted one. A `while_loop`
+traced (as the envs' steps do), never around a call of an already jitted one. It is held per
+thread (JAX traces in the calling thread), so two threads tracing different configs at once do
+not see each other's. A `while_loop`
 has no reverse-mode derivative: a trainer that differentiates through the physics (Brax's APG,
 say) needs a `scan` config.
 """
@@ -28,12 +30,18 @@ say) needs a `scan` config.
 from __future__ import annotations
 
 import contextlib
+import threading
 import warnings
 
 import jax
 
 MODES = ("scan", "while")
-_state = {"mode": "scan"}
+_state = threading.local()
+
+
+def current() -> str:
+    """The line-search mode this thread traces MJX's solver with ("scan" outside any `mode`)."""
+    return getattr(_state, "mode", "scan")
 
 
 def install() -> bool:
@@ -48,7 +56,7 @@ def install() -> bool:
         return False
 
     def loop(cond_fun, body_fun, init_val, max_iter):
-        if _state["mode"] == "scan":
+        if current() == "scan":
             return original(cond_fun, body_fun, init_val, max_iter)
         # At most max_iter bodies while cond_fun holds: what the scan computes, without its no-ops.
         out, _ = jax.lax.while_loop(
@@ -77,8 +85,8 @@ def mode(name: str):
     if not install():
         yield
         return
-    before, _state["mode"] = _state["mode"], name
+    before, _state.mode = current(), name
     try:
         yield
     finally:
-        _state["mode"] = before
+        _state.mode = before

@@ -95,3 +95,27 @@ def test_early_exit_linesearch_is_the_scan_without_its_no_ops():
     with pytest.raises(ValueError, match="line-search mode"):
         with mjx_linesearch.mode("bisect"):
             pass
+
+
+def test_linesearch_mode_is_per_thread():
+    """A thread inside `mode("while")` leaves another thread's traces on MJX's scan."""
+    import threading
+
+    from envs import mjx_linesearch
+
+    inside, release, seen = threading.Event(), threading.Event(), {}
+
+    def holder():
+        with mjx_linesearch.mode("while"):
+            seen["holder"] = mjx_linesearch.current()
+            inside.set()
+            release.wait(10)
+
+    t = threading.Thread(target=holder)
+    t.start()
+    assert inside.wait(10)
+    seen["other"] = mjx_linesearch.current()
+    release.set()
+    t.join()
+    assert seen == {"holder": "while", "other": "scan"}
+    assert mjx_linesearch.current() == "scan"
