@@ -75,12 +75,30 @@ class Args:
     override: tuple[str, ...] = ()
     """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
     tensorboard: bool = True
+    compile_cache: str = "default"
+    """folder of JAX's persistent compilation cache, so that a second run or a resume of the same
+    program skips most of its compile; "default": $SEQSOAC_JAX_CACHE, else
+    ~/.cache/seqsoac_jax/xla; "none": no cache"""
     devices: int | None = None
     """devices to shard the envs over (data parallel); default: every device"""
     coordinator: str | None = None
     """multi-host: host:port of process 0; with --num-processes and --process-id"""
     num_processes: int = 1
     process_id: int = 0
+
+
+def use_compile_cache(folder: str = "default") -> str | None:
+    """Turn on JAX's persistent compilation cache in `folder` (see `Args.compile_cache`); returns
+    the folder, or None for "none". Programs that compile in under a second are not stored."""
+    if folder == "none":
+        return None
+    if folder == "default":
+        folder = os.environ.get("SEQSOAC_JAX_CACHE") or os.path.join(
+            os.path.expanduser("~"), ".cache", "seqsoac_jax", "xla"
+        )
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return folder
 
 
 def _finite(x: float, spec: str, otherwise: str = "-") -> str:
@@ -194,6 +212,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     from tqdm import tqdm
 
     args = tyro.cli(Args, default=defaults or Args())
+    use_compile_cache(args.compile_cache)
     if args.coordinator:  # before anything touches a device
         # CPU processes talk through gloo (GPUs through NCCL): multi-process runs on a CPU
         # machine too, which is how the tests check this path.

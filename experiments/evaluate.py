@@ -64,7 +64,7 @@ def write_video(
 
 
 def main(argv=None):
-    from experiments.common import evaluate_run, save_evaluation
+    from experiments.common import evaluate_run, save_evaluation, use_compile_cache
     from seqsoac_jax.train import Learner
 
     p = argparse.ArgumentParser(description="Evaluate a run's latest checkpoint.")
@@ -80,7 +80,13 @@ def main(argv=None):
         default=None,
         help="evaluate under this physics config (default: the run's own); writes eval_<NAME>.*",
     )
+    p.add_argument(
+        "--compile-cache",
+        default="default",
+        help="JAX's persistent compilation cache folder, or none (as the training commands')",
+    )
     a = p.parse_args(argv)
+    use_compile_cache(a.compile_cache)
 
     config_path = os.path.join(a.run, "config.json")
     if not os.path.exists(config_path):

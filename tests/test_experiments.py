@@ -294,3 +294,23 @@ def test_a_nan_report_tells_a_diverged_simulation_from_a_diverged_learner():
     learner = {"health/sim_diverged": [[0, 0]], "health/finite": [[False, True]]}
     msg = _nan_report(learner, 3)
     assert "parameters in chunk 3 (seeds [0])" in msg and "learning rates" in msg
+
+
+def test_compile_cache_folder_default_env_and_none(tmp_path, monkeypatch):
+    """--compile-cache: "default" follows $SEQSOAC_JAX_CACHE, a folder is used as given, "none"
+    leaves JAX's setting alone."""
+    import jax
+
+    from experiments.common import use_compile_cache
+
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        monkeypatch.setenv("SEQSOAC_JAX_CACHE", str(tmp_path / "env"))
+        assert use_compile_cache("default") == str(tmp_path / "env")
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "env")
+        assert use_compile_cache(str(tmp_path / "given")) == str(tmp_path / "given")
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "given")
+        assert use_compile_cache("none") is None
+        assert jax.config.jax_compilation_cache_dir == str(tmp_path / "given")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
