@@ -504,8 +504,11 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
     return, option use. The networks are a run's [devices, seeds, ...] (the same on every
     device)."""
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
+    seeds = jax.tree.leaves(params)[0].shape[0]
     ev = jax.jit(
-        jax.vmap(lambda p, t, k: learner.evaluate(p, t, k, num_episodes), in_axes=(0, 0, None))
+        distributed.vmap_leading(
+            lambda p, t, k: learner.evaluate(p, t, k, num_episodes), seeds, in_axes=(0, 0, None)
+        )
     )
     traj = jax.device_get(ev(params, target_critic, key))
     per_seed_use = [

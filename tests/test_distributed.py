@@ -27,3 +27,32 @@ def test_sharded_program_matches_single_device_program():
     assert r["episodes"] > 0  # the last chunk (steps 16-23) ends an episode in every env
     assert r["episodes_equal"] and r["env_obs_diff"] <= 1e-5
     assert r["shard_obs_differ"]  # shards run different envs
+
+
+def test_one_seed_one_shard_chunk_is_the_vmapped_chunk():
+    """`chunk_fn` runs a single seed on a single device unbatched (`vmap_leading`), not as a
+    vmap of size 1: the same state and metrics, with the leading [1, 1] axes in place."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from envs.switches import Switches
+    from seqsoac_jax import distributed
+    from seqsoac_jax.config import AgentConfig, TrainConfig
+    from seqsoac_jax.train import SHARD_AXIS, Learner
+
+    agent = AgentConfig(batch_size=8, buffer_size=64, learning_starts=8)
+    learner = Learner(Switches(episode_length=5), agent, TrainConfig(num_envs=4, chunk_steps=6))
+    ts = distributed.init_fn(learner)(jax.random.split(jax.random.PRNGKey(3), 1))
+    vmapped = jax.jit(
+        jax.vmap(
+            jax.vmap(learner.chunk, in_axes=(0, None)), in_axes=(0, None), axis_name=SHARD_AXIS
+        )
+    )
+    for t0 in (0, 6):
+        ours, want = distributed.chunk_fn(learner)(ts, jnp.int32(t0)), vmapped(ts, jnp.int32(t0))
+        for a, b in zip(jax.tree.leaves(ours), jax.tree.leaves(want), strict=True):
+            assert a.shape == b.shape and a.shape[:2] == (1, 1)
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+        ts = ours[0]
+    assert int(ts.grad_steps.max()) > 0  # the chunks really updated
