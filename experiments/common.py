@@ -87,15 +87,20 @@ class Args:
     process_id: int = 0
 
 
+def default_compile_cache() -> str:
+    """$SEQSOAC_JAX_CACHE, else ~/.cache/seqsoac_jax/xla: shared by the commands and the tests."""
+    return os.environ.get("SEQSOAC_JAX_CACHE") or os.path.join(
+        os.path.expanduser("~"), ".cache", "seqsoac_jax", "xla"
+    )
+
+
 def use_compile_cache(folder: str = "default") -> str | None:
     """Turn on JAX's persistent compilation cache in `folder` (see `Args.compile_cache`); returns
     the folder, or None for "none". Programs that compile in under a second are not stored."""
     if folder == "none":
         return None
     if folder == "default":
-        folder = os.environ.get("SEQSOAC_JAX_CACHE") or os.path.join(
-            os.path.expanduser("~"), ".cache", "seqsoac_jax", "xla"
-        )
+        folder = default_compile_cache()
     jax.config.update("jax_compilation_cache_dir", folder)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     return folder

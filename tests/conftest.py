@@ -8,10 +8,9 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 import jax
 import pytest
 
-_CACHE = os.environ.get(
-    "SEQSOAC_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "seqsoac_jax", "xla")
-)
-jax.config.update("jax_compilation_cache_dir", _CACHE)
+from experiments.common import default_compile_cache
+
+jax.config.update("jax_compilation_cache_dir", default_compile_cache())
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
