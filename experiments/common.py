@@ -509,7 +509,7 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
     return, option use. The networks are a run's [devices, seeds, ...] (the same on every
     device)."""
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
-    seeds = jax.tree.leaves(params)[0].shape[0]
+    seeds = learner.train_cfg.num_seeds
     ev = jax.jit(
         distributed.vmap_leading(
             lambda p, t, k: learner.evaluate(p, t, k, num_episodes), seeds, in_axes=(0, 0, None)

@@ -54,6 +54,7 @@ def chain_rollout(env: BringBall, keys: jax.Array, betas: jax.Array, steps: int)
     in which the gate first opened under grasp (0 where it never did)."""
     spec = AgentSpec.from_env(env, "options-chain")  # the learner's masks and default actions
     grasp, place = spec.names.index("grasp"), spec.names.index("place")
+    gate_stage = env.task.names.index("grasp")  # the grasp gate's column of stage_values
     e = jnp.arange(keys.shape[0])
 
     def actions(s, option):
@@ -78,8 +79,8 @@ def chain_rollout(env: BringBall, keys: jax.Array, betas: jax.Array, steps: int)
             terminate = jax.random.uniform(k, b.shape) < b
             in_grasp = option == grasp
             run = jnp.where(in_grasp, run + 1, 0)
-            gate = s2.info["stage_values"][:, 1] > 0.5
-            was = s.info["stage_values"][:, 1] > 0.5
+            gate = s2.info["stage_values"][:, gate_stage] > 0.5
+            was = s.info["stage_values"][:, gate_stage] > 0.5
             first = in_grasp & gate & ~was & (opened_at == 0)
             opened_at = jnp.where(first, run, opened_at)
             opened = opened | gate
