@@ -304,13 +304,18 @@ def main(env_name: str, defaults: Args | None = None) -> str:
                 # dropped on resume).
                 ts, done_chunk = new_ts, c + 1
                 # Episodes end every episode_length / chunk_steps chunks: the bar keeps the last
-                # chunk's that had finished episodes ("-" until the first one).
+                # chunk's that had finished episodes ("-" until the first one), and shows the
+                # running episodes' max potential so far (`pot_now`) at every chunk.
                 for name, key in (
                     ("max_pot", "train/max_task_potential"),
                     ("ret", "train/episode_return"),
                 ):
                     headline[name] = _finite(m[key], ".1f", headline[name])
-                bar.set_postfix(**headline, sps=f"{m['perf/env_steps_per_s']:.0f}")
+                bar.set_postfix(
+                    **headline,
+                    pot_now=_finite(m["train/running_max_task_potential"], ".2f"),
+                    sps=f"{m['perf/env_steps_per_s']:.0f}",
+                )
                 bar.update(1)
                 # Every process stops at the same chunk: process 0's clock, anyone's Ctrl-C.
                 out_of_time = bool(

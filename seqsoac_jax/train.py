@@ -439,6 +439,12 @@ class Learner:
         if self.axis:  # rollout statistics add up over shards; losses are already shard means
             sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS}, self.axis))
         metrics = summarize(sums, self.spec.names)
+        # The running episodes' max Φ_task so far, mean over envs: a 500-step episode spans many
+        # chunks, so this is the one potential figure a chunk has before any episode ends.
+        running = ts.ep_max_potential.mean()
+        if self.axis:
+            running = jax.lax.pmean(running, self.axis)
+        metrics["train/running_max_task_potential"] = running
         for name, leaves in (
             ("params", jax.tree.leaves(ts.params)),
             ("obs", [ts.env_state.obs]),

@@ -64,6 +64,12 @@ def test_resume_gives_the_same_run(tmp_path):
     straight = init(keys)
     for c in range(4):
         straight, m_straight = chunk(straight, t0(c))
+        # The running episodes' max potential so far: what a chunk has before any episode ends.
+        running = np.asarray(m_straight["train/running_max_task_potential"])
+        np.testing.assert_allclose(running, np.asarray(straight.ep_max_potential).mean(-1))
+        if c == 0:  # 4 steps into 5-step episodes: none has ended
+            assert np.all(np.isnan(m_straight["train/max_task_potential"]))
+            assert np.all(np.isfinite(running))
     assert np.all(np.asarray(m_straight["train/episodes"]) > 0)  # episodes ended after resuming
 
     stopped = init(keys)
