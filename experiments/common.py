@@ -201,13 +201,21 @@ class Logger:
             self.tb.close()
 
 
+# The metrics that `experiments.plot` draws as mean ± std over seeds.
+PER_SEED_CURVES = (
+    "train/max_task_potential",
+    "train/running_max_task_potential",
+    "train/episode_return",
+)
+
+
 def seed_means(metrics) -> dict:
     """Chunk metrics [S, ...] -> per-metric mean over seeds (NaN-aware) and per-seed lists."""
     out = {}
     for k, v in metrics.items():
         v = np.asarray(v, np.float64)
         out[k] = float(np.nanmean(v)) if np.any(np.isfinite(v)) else float("nan")
-        if k.startswith("train/max_task_potential") or k == "train/episode_return":
+        if k in PER_SEED_CURVES:
             out[k + "/per_seed"] = [float(x) for x in v]
     return out
 

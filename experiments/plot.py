@@ -5,6 +5,8 @@
 
 - max composite task potential over training, mean ± std over seeds, one line per agent
   (Figs. 4.2, 4.7): `max_task_potential.png/.csv`;
+- the running episodes' max task potential so far, at each logged chunk (no thesis figure: it
+  shows progress before the first 500-step episode ends): `running_max_task_potential.png/.csv`;
 - return over training of the options agents (Figs. 4.3, 4.8): `episode_return.png/.csv`;
 - option in use and composite task potential over a test episode (Figs. 4.4, 4.9):
   `option_use_<agent>.png/.csv`, from the run's `eval.npz`.
@@ -182,6 +184,15 @@ def main(argv=None):
         a.smoothing,
         hline=UPPER_BOUND.get(env),
     )
+    if any("train/running_max_task_potential/per_seed" in r["rows"][0] for r in runs):
+        plot_curves(
+            curves(runs, "train/running_max_task_potential"),
+            "max composite task potential so far",
+            f"{env}: running episodes' max task potential",
+            os.path.join(out, "running_max_task_potential"),
+            1,
+            hline=UPPER_BOUND.get(env),
+        )
     options_runs = [r for r in runs if r["agent"] != "sac"]
     if options_runs:
         plot_curves(

@@ -49,6 +49,8 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert len(rows) == 2 and rows[-1]["env_steps"] == 160
     assert len(rows[-1]["train/max_task_potential/per_seed"]) == 2
+    running = rows[-1]["train/running_max_task_potential/per_seed"]
+    assert len(running) == 2 and all(0.0 <= x <= 3.0 for x in running)
 
     # Resume with another agent config: refused, naming the field ...
     with pytest.raises(SystemExit, match=r"AgentConfig\.gamma"):
@@ -75,6 +77,7 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     assert {
         "max_task_potential.png",
         "max_task_potential.csv",
+        "running_max_task_potential.png",
         "episode_return.png",
         "option_use_options-chain.png",
     } <= figs
