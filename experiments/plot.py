@@ -74,7 +74,11 @@ def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray
     by_agent = defaultdict(list)
     for run in runs:
         steps = np.array([r["env_steps"] for r in run["rows"]], np.float64)
-        vals = np.array([r.get(key + "/per_seed", [np.nan]) for r in run["rows"]], np.float64)
+        seeds = max(len(r.get(key + "/per_seed", [])) for r in run["rows"]) or 1
+        # Rows without the key (logged before it existed, then resumed) count as NaN.
+        vals = np.array(
+            [r.get(key + "/per_seed", [np.nan] * seeds) for r in run["rows"]], np.float64
+        )
         by_agent[run["agent"]].append((steps, vals.T))
     out = {}
     for agent, parts in by_agent.items():
@@ -184,7 +188,7 @@ def main(argv=None):
         a.smoothing,
         hline=UPPER_BOUND.get(env),
     )
-    if any("train/running_max_task_potential/per_seed" in r["rows"][0] for r in runs):
+    if any("train/running_max_task_potential/per_seed" in r["rows"][-1] for r in runs):
         plot_curves(
             curves(runs, "train/running_max_task_potential"),
             "max composite task potential so far",

@@ -153,3 +153,13 @@ def test_runs_without_a_logged_chunk_are_skipped(tmp_path, capsys):
         load_runs([str(tmp_path / "started")])
     with pytest.raises(SystemExit, match="not run folders"):
         load_runs([str(tmp_path)])
+
+
+def test_curves_count_rows_logged_before_a_metric_existed_as_nan():
+    """A run resumed by a version that logs a new per-seed metric: its older rows lack the key."""
+    from experiments.plot import curves
+
+    rows = [{"env_steps": 10}, {"env_steps": 20, "k/per_seed": [1.0, 2.0]}]
+    steps, vals = curves([{"agent": "a", "rows": rows}], "k")["a"]
+    assert steps.tolist() == [10, 20]
+    np.testing.assert_array_equal(vals, [[np.nan, 1.0], [np.nan, 2.0]])
