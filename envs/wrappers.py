@@ -86,9 +86,16 @@ class BatchedEnv:
         return state.replace(info=info, done=trunc.astype(jnp.float32))
 
     def reset(self, key: jax.Array) -> State:
-        keys = jax.random.split(key, self.num_envs)
+        return self.reset_from_keys(self.env_keys(key))
+
+    def env_keys(self, key: jax.Array) -> jax.Array:
+        """The per-env reset keys [num_envs] that `reset(key)` uses."""
+        return jax.random.split(key, self.num_envs)
+
+    def reset_from_keys(self, keys: jax.Array) -> State:
+        """Reset one env per key: `reset` with its keys given (any number of envs)."""
         state = folded_vmap(self.env.reset)(keys)
-        zeros = jnp.zeros((self.num_envs,), jnp.int32)
+        zeros = jnp.zeros(keys.shape[:1], jnp.int32)
         return self._decorate(state, zeros, zeros.astype(bool))
 
     def step(self, state: State, action: jax.Array, t: jax.Array | None = None) -> State:

@@ -57,7 +57,12 @@ def make_mesh(num_devices: int | None = None) -> Mesh:
 def init(learner: Learner, keys: jax.Array) -> object:
     """A [D, S, ...] state for seed keys [S]: shard d of seed s = `learner.init(keys[s], d)`."""
     shards = np.arange(learner.num_shards)
-    per_shard = lambda d: vmap_leading(lambda k: learner.init(k, d), len(keys))(keys)  # noqa: E731
+
+    def per_shard(d):
+        if len(keys) == 1:
+            return vmap_leading(lambda k: learner.init(k, d), 1)(keys)
+        return learner.init_seeds(keys, d)
+
     return vmap_leading(per_shard, learner.num_shards)(shards)
 
 
@@ -75,7 +80,10 @@ def chunk_fn(learner: Learner, mesh: Mesh | None = None):
     donated: a fresh state holds aliased leaves (the target critics are the critics, the reset's
     `final_obs` is its `obs`), which XLA refuses to donate twice."""
     seeds = learner.train_cfg.num_seeds
-    per_shard = vmap_leading(learner.chunk, seeds, in_axes=(0, None))  # over seeds
+    if seeds == 1:
+        per_shard = vmap_leading(learner.chunk, 1, in_axes=(0, None))
+    else:  # the seeds folded into the env batch: the env step traced once
+        per_shard = learner.chunk_seeds
     if mesh is None or learner.num_shards == 1:
         f = vmap_leading(per_shard, learner.num_shards, (0, None), axis_name=SHARD_AXIS)
         return jax.jit(f)

@@ -122,11 +122,26 @@ class Learner:
 
     def init(self, key: jax.Array, shard: jax.Array | int = 0) -> TrainState:
         """A fresh state; every shard of one seed shares the parameters, not the envs or RNG."""
-        k_net, k_env, k_opt, k_run = jax.random.split(key, 4)
-        k_env, k_opt, k_run = (jax.random.fold_in(k, shard) for k in (k_env, k_opt, k_run))
+        env_state = self.benv.reset(self._env_key(key, shard))
+        return self._init_with(key, shard, env_state)
+
+    def init_seeds(self, keys: jax.Array, shard: jax.Array | int = 0) -> TrainState:
+        """`jax.vmap(init)(keys)`, [S, ...], with the S x E resets as one batch of envs."""
+        env_keys = jax.vmap(lambda k: self._env_key(k, shard))(keys)
+        env_state = fold_seeds(self.benv.reset_from_keys, len(keys))(
+            jax.vmap(self.benv.env_keys)(env_keys)
+        )
+        return jax.vmap(self._init_with, in_axes=(0, None, 0))(keys, shard, env_state)
+
+    @staticmethod
+    def _env_key(key: jax.Array, shard: jax.Array | int) -> jax.Array:
+        return jax.random.fold_in(jax.random.split(key, 4)[1], shard)
+
+    def _init_with(self, key: jax.Array, shard: jax.Array | int, env_state) -> TrainState:
+        k_net, _, k_opt, k_run = jax.random.split(key, 4)
+        k_opt, k_run = (jax.random.fold_in(k, shard) for k in (k_opt, k_run))
         params = self.nets.init(k_net, self.num_options)
         opt_state = {r: jax.vmap(self.tx.init)(params[r]) for r in ROLES}
-        env_state = self.benv.reset(k_env)
         obs_size, a_size = self.env.observation_size, self.env.action_size
         s_size = self.env.task.num_stages
         example = {
@@ -210,13 +225,29 @@ class Learner:
         """One vectorised rollout step (Algorithm 4, T = 1) and its storage (Algorithm 5 l. 5).
 
         `t` is the vectorised-step index (unbatched; see `chunk`)."""
-        k_act, k_term, k_next, k_first, k_val = jax.random.split(key, 5)
+        action = self._rollout_action(ts, key)
+        with jax.named_scope("env_step"):
+            nxt = self.benv.step(ts.env_state, action, t)
+        return self._store(ts, key, action, nxt)
+
+    def _rollout_action(self, ts: TrainState, key: jax.Array) -> jax.Array:
+        """The combined action of every env in its current option (Algorithm 4 lines 2-3)."""
+        env_state = ts.env_state
+        with jax.named_scope("act"):
+            return self.act(
+                ts.params,
+                ts.option,
+                env_state.obs,
+                env_state.info["stage_values"],
+                jax.random.split(key, 5)[0],
+            )
+
+    def _store(self, ts: TrainState, key: jax.Array, action: jax.Array, nxt):
+        """The rest of `collect` once the envs have stepped to `nxt`: reward, count bonus,
+        termination and next option, replay insert, episode statistics."""
+        _, k_term, k_next, k_first, k_val = jax.random.split(key, 5)
         env_state, option = ts.env_state, ts.option
         obs, sv = env_state.obs, env_state.info["stage_values"]
-        with jax.named_scope("act"):
-            action = self.act(ts.params, option, obs, sv, k_act)
-        with jax.named_scope("env_step"):
-            nxt = self.benv.step(env_state, action, t)
         s2, sv2 = nxt.info["final_obs"], nxt.info["final_stage_values"]
 
         if self.spec.execution == "sac":
@@ -408,20 +439,34 @@ class Learner:
         return ts, aux
 
     def step(self, ts: TrainState, t: jax.Array | None = None):
-        rng, k_collect, k_update = jax.random.split(ts.rng, 3)
+        """One vectorised step: a rollout step of every env, then `updates_per_step` updates."""
+        return self._step(ts, t, _unbatched, self.benv.step)
+
+    def _step(self, ts, t, over_seeds, env_step):
+        """`step`, with everything but the env step mapped by `over_seeds` (identity, or a vmap
+        over a seed axis that `env_step` folds into its batch of envs)."""
+        keys = over_seeds(lambda k: tuple(jax.random.split(k, 3)))(ts.rng)
+        rng, k_collect, k_update = keys
+        ts = ts.replace(rng=rng)
         with jax.named_scope("rollout"):
-            ts, stats = self.collect(ts.replace(rng=rng), k_collect, t)
+            action = over_seeds(self._rollout_action)(ts, k_collect)
+            with jax.named_scope("env_step"):
+                nxt = env_step(ts.env_state, action, t=t)
+            ts, stats = over_seeds(self._store)(ts, k_collect, action, nxt)
+        ts, aux = over_seeds(self._updates)(ts, k_update)
+        stats.update(aux)
+        return ts, stats
+
+    def _updates(self, ts: TrainState, key: jax.Array):
+        """`updates_per_step` gradient steps under one scan; their statistics summed."""
 
         def grad_step(carry, k):
             with jax.named_scope("update"):
                 carry, aux = self.update(carry, k)
             return carry, aux
 
-        ts, aux = jax.lax.scan(
-            grad_step, ts, jax.random.split(k_update, self.agent.updates_per_step)
-        )
-        stats.update({k: v.sum(0) for k, v in aux.items()})
-        return ts, stats
+        ts, aux = jax.lax.scan(grad_step, ts, jax.random.split(key, self.agent.updates_per_step))
+        return ts, {k: v.sum(0) for k, v in aux.items()}
 
     def chunk(self, ts: TrainState, t0: jax.Array | None = None):
         """`chunk_steps` vectorised steps under one scan; returns (state, chunk metrics).
@@ -431,11 +476,31 @@ class Learner:
         synchronous, so the auto-reset can then be a real branch taken once per episode; with a
         batched condition XLA would run the reset at every step.
         """
+        return self._chunk(ts, t0, _unbatched, self.step)
+
+    def chunk_seeds(self, ts: TrainState, t0: jax.Array):
+        """`jax.vmap(chunk, in_axes=(0, None))` over a leading seed axis of `ts`, the same values,
+        but with the seeds folded into the env batch explicitly: the env step is traced once, at
+        S x E envs. Under a plain vmap it was traced twice (at E, then at S x E through
+        `folded_vmap`'s batching rule), which doubled the chunk's trace time
+        (benchmarks/trace_time.py)."""
+        num_seeds = jax.tree.leaves(ts.rng)[0].shape[0]
+
+        def step(ts, t):
+            return self._step(ts, t, jax.vmap, fold_seeds(self.benv.step, num_seeds))
+
+        return self._chunk(ts, t0, jax.vmap, step)
+
+    def _chunk(self, ts, t0, over_seeds, step):
         self.trace_count += 1
         n = self.train_cfg.chunk_steps
         steps = None if t0 is None else t0 + jnp.arange(n, dtype=jnp.int32)
-        ts, stats = jax.lax.scan(self.step, ts, steps, length=n)
+        ts, stats = jax.lax.scan(step, ts, steps, length=n)
         sums = jax.tree.map(lambda x: x.sum(0), stats)
+        return over_seeds(self._chunk_metrics)(ts, sums)
+
+    def _chunk_metrics(self, ts: TrainState, sums: dict):
+        """A chunk's summed rollout and update statistics -> (state, namespaced metrics)."""
         if self.axis:  # rollout statistics add up over shards; losses are already shard means
             sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS}, self.axis))
         metrics = summarize(sums, self.spec.names)
@@ -488,21 +553,41 @@ class Learner:
         it acted in), `reward` [T, E, ...], and the per-episode `max_potential`, `return` [E].
         With `record`, also `data`: the env data of episode 0 after each step, [T, ...].
         """
-        benv = BatchedEnv(self.env, num_episodes)
-        k_reset, k_val, k_first, k_run = jax.random.split(key, 4)
-        state = benv.reset(k_reset)
-        values = self.all_option_values(params, target_critic, state, k_val)
-        option = first_option(
-            self.spec, values, k_first, self.agent.option_temperature, greedy=deterministic
+        return self._evaluate(params, target_critic, key, num_episodes, deterministic, record)
+
+    def evaluate_seeds(self, params, target_critic, key, num_episodes: int, deterministic=True):
+        """`jax.vmap(evaluate, in_axes=(0, 0, None))` over the seed axis of the networks, every
+        seed on the same episodes (`key`), with the seeds' envs stepped as one batch (see
+        `chunk_seeds`). Outputs [S, T, E, ...] and [S, E]."""
+        num_seeds = jax.tree.leaves(params)[0].shape[0]
+        return self._evaluate(
+            params, target_critic, key, num_episodes, deterministic, False, num_seeds
         )
 
-        def body(carry, xs):
-            k, t = xs
-            state, option = carry
-            k_act, k_term, k_next, k_val = jax.random.split(k, 4)
+    def _evaluate(
+        self, params, target_critic, key, num_episodes, deterministic, record, num_seeds=None
+    ):
+        benv = BatchedEnv(self.env, num_episodes)
+        if num_seeds is None:
+            over, env_step, reset = _unbatched, benv.step, benv.reset
+        else:
+            over, env_step = jax.vmap, fold_seeds(benv.step, num_seeds)
+            key = jnp.broadcast_to(key, (num_seeds, *key.shape))
+            reset_from_keys = fold_seeds(benv.reset_from_keys, num_seeds)
+            reset = lambda k: reset_from_keys(jax.vmap(benv.env_keys)(k))  # noqa: E731
+        k_reset, k_val, k_first, k_run = over(lambda k: tuple(jax.random.split(k, 4)))(key)
+        state = reset(k_reset)
+
+        def start(params, target_critic, state, k_val, k_first):
+            values = self.all_option_values(params, target_critic, state, k_val)
+            temperature = self.agent.option_temperature
+            return first_option(self.spec, values, k_first, temperature, greedy=deterministic)
+
+        def act(params, option, state, k_act):
             obs, sv = state.obs, state.info["stage_values"]
-            action = self.act(params, option, obs, sv, k_act, deterministic)
-            nxt = benv.step(state, action, t)
+            return self.act(params, option, obs, sv, k_act, deterministic)
+
+        def after(params, target_critic, option, state, nxt, k_term, k_next, k_val):
             if self.spec.execution == "sac":
                 r = nxt.reward
             else:
@@ -525,19 +610,58 @@ class Learner:
             out = {
                 "task_potential": nxt.metrics["task_potential"],
                 "option": option,
-                "stage_values": sv,
+                "stage_values": state.info["stage_values"],
                 "reward": r,
             }
+            return new_option, out
+
+        option = over(start)(params, target_critic, state, k_val, k_first)
+
+        def body(carry, xs):
+            k, t = xs
+            state, option = carry
+            k_act, k_term, k_next, k_val = over(lambda k: tuple(jax.random.split(k, 4)))(k)
+            action = over(act)(params, option, state, k_act)
+            nxt = env_step(state, action, t=t)
+            new_option, out = over(after)(
+                params, target_critic, option, state, nxt, k_term, k_next, k_val
+            )
             if record:
                 out["data"] = jax.tree.map(lambda x: x[0], nxt.data)
             return (nxt, new_option), out
 
         length = self.env.episode_length
-        steps = (jax.random.split(k_run, length), jnp.arange(length, dtype=jnp.int32))
+        step_keys = over(lambda k: jax.random.split(k, length))(k_run)
+        if num_seeds is not None:  # scan over time: [S, T, ...] -> [T, S, ...] and back
+            step_keys = jnp.moveaxis(step_keys, 0, 1)
+        steps = (step_keys, jnp.arange(length, dtype=jnp.int32))
         _, traj = jax.lax.scan(body, (state, option), steps)
-        traj["max_potential"] = traj["task_potential"].max(0)
-        traj["return"] = traj["reward"].sum(0)
+        if num_seeds is not None:
+            traj = jax.tree.map(lambda x: jnp.moveaxis(x, 0, 1), traj)
+        traj["max_potential"] = traj["task_potential"].max(-2)
+        traj["return"] = traj["reward"].sum(-2)
         return traj
+
+
+def _unbatched(f):
+    return f
+
+
+def fold_seeds(f, num_seeds: int):
+    """`f` on positional inputs with a leading seed axis [S, E, ...] as one batch [S * E, ...];
+    keyword arguments (a step index) pass through unbatched. The outputs get their seed axis
+    back."""
+
+    def fold(x):
+        return x.reshape((x.shape[0] * x.shape[1], *x.shape[2:]))
+
+    def unfold(x):
+        return x.reshape((num_seeds, x.shape[0] // num_seeds, *x.shape[1:]))
+
+    def g(*args, **unbatched):
+        return jax.tree.map(unfold, f(*jax.tree.map(fold, args), **unbatched))
+
+    return g
 
 
 def summarize(sums: dict, names: tuple[str, ...]) -> dict:

@@ -294,3 +294,38 @@ def test_auto_reset_stays_a_branch_under_vmap(env):
     ts = distributed.init_fn(lr)(jax.random.split(jax.random.PRNGKey(0), 2))
     hlo = distributed.chunk_fn(lr).lower(ts, jnp.int32(0)).compile().as_text()
     assert "conditional" in hlo
+
+
+def test_seeds_folded_into_the_env_batch_equal_a_vmap_over_seeds():
+    """`init_seeds` and `chunk_seeds`, which step the S x E envs as one batch, give what a vmap
+    of `init` and `chunk` over the seeds gives; chunks of 4 steps in 5-step episodes put the
+    auto-reset inside the second chunk."""
+    lr = Learner(
+        Switches(episode_length=5),
+        AgentConfig(**TINY),
+        TrainConfig(num_envs=4, chunk_steps=4, num_seeds=3),
+    )
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    folded, vmapped = jax.jit(lr.init_seeds)(keys), jax.jit(jax.vmap(lr.init))(keys)
+    chunk_folded = jax.jit(lr.chunk_seeds)
+    chunk_vmapped = jax.jit(jax.vmap(lr.chunk, in_axes=(0, None)))
+    for c in range(3):
+        jax.tree.map(np.testing.assert_allclose, folded, vmapped)
+        folded, m_folded = chunk_folded(folded, jnp.int32(4 * c))
+        vmapped, m_vmapped = chunk_vmapped(vmapped, jnp.int32(4 * c))
+        jax.tree.map(np.testing.assert_allclose, m_folded, m_vmapped)
+    assert np.all(np.asarray(m_folded["train/episodes"]) > 0)
+    assert np.all(np.asarray(folded.grad_steps) > 0)
+    # The seeds stay independent: different keys, different parameters.
+    leaf = np.asarray(jax.tree.leaves(folded.params)[0])
+    assert not np.allclose(leaf[0], leaf[1])
+    # The evaluation of every seed on the same episodes, both ways.
+    key = jax.random.PRNGKey(9)
+    ev_folded = jax.jit(lambda p, t: lr.evaluate_seeds(p, t, key, 3))(
+        folded.params, folded.target_critic
+    )
+    ev_vmapped = jax.jit(jax.vmap(lambda p, t: lr.evaluate(p, t, key, 3)))(
+        folded.params, folded.target_critic
+    )
+    assert ev_folded["option"].shape == (3, lr.env.episode_length, 3)
+    jax.tree.map(np.testing.assert_allclose, ev_folded, ev_vmapped)
