@@ -16,6 +16,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 from flax import struct
 
@@ -323,10 +324,21 @@ class Learner:
     # --- learning -------------------------------------------------------------------------------
 
     def option_loss(self, own, omega, target_own, params_all, targets_all, batch, key):
-        """Algorithm 5 lines 10-13 for option `omega`: (loss, aux); grads wrt `own` only."""
+        """Algorithm 5 lines 10-13 for option `omega`: (loss, aux); grads wrt `own` only.
+
+        The sum of `value_loss` (lines 10, 11 and 13) and `actor_loss` (line 12), which `update`
+        differentiates apart: the actor loss only for the options that have an actor."""
+        l_value, aux = self.value_loss(own, omega, target_own, params_all, targets_all, batch, key)
+        l_actor, aux_actor = self.actor_loss(own["actor"], own["critic"], omega, batch, key)
+        l_actor = self.has_actor[omega] * l_actor
+        return l_value + l_actor, {**aux, **aux_actor, "actor_loss": l_actor}
+
+    def value_loss(self, own, omega, target_own, params_all, targets_all, batch, key):
+        """Critic (lines 10-11) and termination (line 13) losses of option `omega`: (loss, aux).
+        No gradient reaches `own["actor"]`: the target's actions come from a frozen copy."""
         cfg, n = self.agent, self.num_options
-        k_own, k_next, k_pi = jax.random.split(key, 3)
-        s, sv, a = batch["obs"], batch["stage_values"], batch["action"]
+        k_own, k_next, _ = jax.random.split(key, 3)  # the third is the actor loss's
+        s, a = batch["obs"], batch["action"]
         s2, sv2 = batch["next_obs"], batch["next_stage_values"]
         frozen_actor = jax.lax.stop_gradient(own["actor"])
 
@@ -365,28 +377,31 @@ class Learner:
         y = losses.critic_target(batch["reward"], batch["done"], cfg.gamma, u_hat)
         q = self.nets.q_values(own["critic"], s * self.critic_mask[omega], a)
         l_critic = losses.critic_loss(q, y)
-
-        a_l, logp = self.nets.sample_action(
-            own["actor"], s * self.actor_mask[omega], self.learned[omega], k_pi
-        )
-        default = jax.vmap(self.spec.default_actions)(s, sv)[:, omega]
-        a_pi = jnp.where(self.learned[omega], a_l, default)
-        q_pi = self.nets.q_values(
-            jax.lax.stop_gradient(own["critic"]), s * self.critic_mask[omega], a_pi
-        ).min(0)
-        l_actor = self.has_actor[omega] * losses.actor_loss(self.alpha[omega], logp, q_pi)
-
         l_term = (
             losses.termination_loss(beta, v_own, v_next, kappa) if self.spec.terminates else 0.0
         )
         aux = {
             "critic_loss": l_critic,
-            "actor_loss": l_actor,
             "termination_loss": jnp.asarray(l_term),
             "q_mean": q.mean(),
-            "entropy": -logp.mean(),
         }
-        return l_critic + l_actor + l_term, aux
+        return l_critic + l_term, aux
+
+    def actor_loss(self, actor, critic, omega, batch, key):
+        """The actor loss of option `omega` (line 12) against its own critic, held fixed:
+        (loss, aux). Meaningful only for an option with an actor (learned action dims)."""
+        k_pi = jax.random.split(key, 3)[2]
+        s, sv = batch["obs"], batch["stage_values"]
+        a_l, logp = self.nets.sample_action(
+            actor, s * self.actor_mask[omega], self.learned[omega], k_pi
+        )
+        default = jax.vmap(self.spec.default_actions)(s, sv)[:, omega]
+        a_pi = jnp.where(self.learned[omega], a_l, default)
+        q_pi = self.nets.q_values(
+            jax.lax.stop_gradient(critic), s * self.critic_mask[omega], a_pi
+        ).min(0)
+        l_actor = losses.actor_loss(self.alpha[omega], logp, q_pi)
+        return l_actor, {"actor_loss": l_actor, "entropy": -logp.mean()}
 
     def update(self, ts: TrainState, key: jax.Array):
         """One gradient step of every option at once, each on its own batch (vmapped)."""
@@ -397,13 +412,12 @@ class Learner:
         ready = ts.replay.size >= max(cfg.batch_size, cfg.learning_starts)
         if self.axis:  # every shard updates, or none: the parameters stay replicated
             ready = jax.lax.pmin(ready.astype(jnp.int32), self.axis) > 0
-        params_all, targets_all = ts.params, ts.target_critic
+        with jax.named_scope("losses"):
+            grads, aux = self.option_grads(
+                ts.params, ts.target_critic, batch, jax.random.split(k_loss, n)
+            )
 
-        def one(omega, own, opt_own, target_own, batch_o, key_o, ready_o):
-            with jax.named_scope("losses"):
-                grads, aux = jax.grad(self.option_loss, has_aux=True)(
-                    own, omega, target_own, params_all, targets_all, batch_o, key_o
-                )
+        def one(omega, own, opt_own, target_own, grads, aux, ready_o):
             if self.axis:
                 grads, aux = jax.lax.pmean((grads, aux), self.axis)
             with jax.named_scope("optimizer"):
@@ -420,13 +434,7 @@ class Learner:
             return (*out, aux)
 
         params, opt_state, target, aux = jax.vmap(one)(
-            jnp.arange(n),
-            ts.params,
-            ts.opt_state,
-            ts.target_critic,
-            batch,
-            jax.random.split(k_loss, n),
-            ready,
+            jnp.arange(n), ts.params, ts.opt_state, ts.target_critic, grads, aux, ready
         )
         aux = {k: jnp.where(ready, v, 0.0) for k, v in aux.items()}
         aux["updated"] = ready.astype(jnp.float32)
@@ -437,6 +445,52 @@ class Learner:
             grad_steps=ts.grad_steps + jnp.any(ready),
         )
         return ts, aux
+
+    def option_grads(self, params, target_critic, batch, keys):
+        """Every option's gradients of `option_loss` wrt its own networks, and its aux, [N, ...]:
+        the critic and termination losses vmapped over all options, the actor losses over those
+        with an actor (`_actor_grads`). `batch` and `keys` are per option."""
+
+        def value_grads(omega, own, target_own, batch_o, key_o):
+            def loss(critic_and_termination):
+                own_ct = {**own, **critic_and_termination}
+                return self.value_loss(
+                    own_ct, omega, target_own, params, target_critic, batch_o, key_o
+                )
+
+            return jax.grad(loss, has_aux=True)(
+                {"critic": own["critic"], "termination": own["termination"]}
+            )
+
+        n = self.num_options
+        grads, aux = jax.vmap(value_grads)(jnp.arange(n), params, target_critic, batch, keys)
+        grads["actor"], aux_actor = self._actor_grads(params, batch, keys)
+        return grads, {**aux, **aux_actor}
+
+    def _actor_grads(self, params, batch, keys):
+        """The actor losses' gradients [N, ...] and their aux, computed for the options with an
+        actor only (a static subset, vmapped); zeros for the others (grasp, in both thesis
+        tasks), whose actor loss would cost an actor and a twin critic forward and backward
+        pass for nothing."""
+        idx = np.flatnonzero(self.spec.has_actor)
+        n = self.num_options
+        zeros = jax.tree.map(jnp.zeros_like, params["actor"])
+        if idx.size == 0:
+            return zeros, {"actor_loss": jnp.zeros((n,)), "entropy": jnp.zeros((n,))}
+        every = idx.size == n
+        pick = (lambda x: x) if every else (lambda x: x[idx])
+
+        def grads_of(omega, actor, critic, batch_o, key_o):
+            return jax.grad(self.actor_loss, has_aux=True)(actor, critic, omega, batch_o, key_o)
+
+        g, aux = jax.vmap(grads_of)(
+            jnp.asarray(idx),
+            *jax.tree.map(pick, (params["actor"], params["critic"], batch, keys)),
+        )
+        if every:
+            return g, aux
+        put = lambda full, sub: full.at[idx].set(sub)  # noqa: E731
+        return jax.tree.map(put, zeros, g), jax.tree.map(lambda a: put(jnp.zeros((n,)), a), aux)
 
     def step(self, ts: TrainState, t: jax.Array | None = None):
         """One vectorised step: a rollout step of every env, then `updates_per_step` updates."""

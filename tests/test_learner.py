@@ -237,6 +237,44 @@ def test_update_of_one_option_leaves_the_others_untouched(learner, env):
             assert changed.tolist() == [False, False, True, False, False], name
 
 
+def test_option_grads_equal_the_gradient_of_the_whole_option_loss(env):
+    """`update` differentiates the critic and termination losses of every option and the actor
+    loss only of the options with an actor; that is the gradient of each option's whole loss
+    (Algorithm 5 lines 10-13), with zero actor gradients for the switch-pressing options."""
+    lr = Learner(env, AgentConfig(**TINY, execution="options-chain"), TrainConfig(num_envs=4))
+    assert not lr.spec.has_actor.all() and lr.spec.has_actor.any()
+    ts = lr.init(jax.random.PRNGKey(0))
+    ts = ts.replace(target_critic=jax.tree.map(lambda x: x + 0.05, ts.target_critic))
+    b, n = 16, lr.num_options
+    k = jax.random.split(jax.random.PRNGKey(1), 3)
+    batch = {
+        "obs": jax.random.normal(k[0], (n, b, env.observation_size)),
+        "stage_values": jax.random.uniform(k[1], (n, b, 5)),
+        "action": jax.random.uniform(k[2], (n, b, 3), minval=-1.0, maxval=1.0),
+        "reward": jnp.ones((n, b)),
+        "next_obs": jax.random.normal(k[1], (n, b, env.observation_size)),
+        "next_stage_values": jax.random.uniform(k[0], (n, b, 5)),
+        "done": jnp.zeros((n, b)),
+    }
+    keys = jax.random.split(jax.random.PRNGKey(2), n)
+    grads, aux = jax.jit(lr.option_grads)(ts.params, ts.target_critic, batch, keys)
+
+    def whole(omega, own, target_own, batch_o, key_o):
+        return jax.grad(lr.option_loss, has_aux=True)(
+            own, omega, target_own, ts.params, ts.target_critic, batch_o, key_o
+        )
+
+    ref, ref_aux = jax.jit(jax.vmap(whole))(jnp.arange(n), ts.params, ts.target_critic, batch, keys)
+    jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, atol=1e-6), grads, ref)
+    for key in ("critic_loss", "termination_loss", "actor_loss", "q_mean"):
+        np.testing.assert_allclose(aux[key], ref_aux[key], rtol=1e-6, atol=1e-6)
+    actor_norm = np.array(
+        [sum(float(jnp.abs(x[i]).sum()) for x in jax.tree.leaves(grads["actor"])) for i in range(n)]
+    )
+    np.testing.assert_array_equal(actor_norm > 0, lr.spec.has_actor)
+    assert np.all(np.asarray(aux["entropy"])[~lr.spec.has_actor] == 0.0)
+
+
 # --- one program ---------------------------------------------------------------------------
 
 
