@@ -522,15 +522,7 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
     return, option use. The networks are a run's [devices, seeds, ...] (the same on every
     device)."""
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
-    seeds = learner.train_cfg.num_seeds
-    if seeds == 1:
-        ev = jax.jit(
-            distributed.vmap_leading(
-                lambda p, t, k: learner.evaluate(p, t, k, num_episodes), 1, in_axes=(0, 0, None)
-            )
-        )
-    else:
-        ev = jax.jit(lambda p, t, k: learner.evaluate_seeds(p, t, k, num_episodes))
+    ev = jax.jit(lambda p, t, k: learner.evaluate_seeds(p, t, k, num_episodes))
     traj = jax.device_get(ev(params, target_critic, key))
     per_seed_use = [
         option_use(

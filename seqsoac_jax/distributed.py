@@ -22,27 +22,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from seqsoac_jax.train import SHARD_AXIS, Learner
-
-
-def vmap_leading(f, size: int, in_axes=0, axis_name: str | None = None):
-    """`jax.vmap(f, in_axes, axis_name=axis_name)` over a leading axis of `size`; for size 1, `f`
-    on the squeezed inputs with the axis put back on its outputs. The same values, but nothing
-    is batched: tracing a vmap of the chunk batches every op of its scan (the MJX step's loops
-    included) a second time, which took most of the CPU quickstart's one-seed lowering time
-    (benchmarks/RESULTS.md)."""
-    if size != 1:
-        return jax.vmap(f, in_axes=in_axes, axis_name=axis_name)
-
-    def one(*args):
-        axes = in_axes if isinstance(in_axes, (tuple, list)) else (in_axes,) * len(args)
-        squeezed = [
-            a if ax is None else jax.tree.map(lambda x: x[0], a)
-            for a, ax in zip(args, axes, strict=True)
-        ]
-        return jax.tree.map(lambda x: x[None], f(*squeezed))
-
-    return one
+from seqsoac_jax.train import SHARD_AXIS, Learner, vmap_leading
 
 
 def make_mesh(num_devices: int | None = None) -> Mesh:
@@ -58,11 +38,7 @@ def init(learner: Learner, keys: jax.Array) -> object:
     """A [D, S, ...] state for seed keys [S]: shard d of seed s = `learner.init(keys[s], d)`."""
     shards = np.arange(learner.num_shards)
 
-    def per_shard(d):
-        if len(keys) == 1:
-            return vmap_leading(lambda k: learner.init(k, d), 1)(keys)
-        return learner.init_seeds(keys, d)
-
+    per_shard = lambda d: learner.init_seeds(keys, d)  # noqa: E731
     return vmap_leading(per_shard, learner.num_shards)(shards)
 
 
@@ -79,11 +55,7 @@ def chunk_fn(learner: Learner, mesh: Mesh | None = None):
     seed; `t0` (int32 scalar) is the vectorised-step index at the chunk's start. The input is not
     donated: a fresh state holds aliased leaves (the target critics are the critics, the reset's
     `final_obs` is its `obs`), which XLA refuses to donate twice."""
-    seeds = learner.train_cfg.num_seeds
-    if seeds == 1:
-        per_shard = vmap_leading(learner.chunk, 1, in_axes=(0, None))
-    else:  # the seeds folded into the env batch: the env step traced once
-        per_shard = learner.chunk_seeds
+    per_shard = learner.chunk_seeds  # the seeds folded into the env batch
     if mesh is None or learner.num_shards == 1:
         f = vmap_leading(per_shard, learner.num_shards, (0, None), axis_name=SHARD_AXIS)
         return jax.jit(f)

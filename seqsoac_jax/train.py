@@ -11,6 +11,7 @@ log and checkpoint between chunks. Seeds vmap over the leading axis of a batch o
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -132,7 +133,8 @@ class Learner:
         env_state = fold_seeds(self.benv.reset_from_keys, len(keys))(
             jax.vmap(self.benv.env_keys)(env_keys)
         )
-        return jax.vmap(self._init_with, in_axes=(0, None, 0))(keys, shard, env_state)
+        over_seeds = vmap_leading(lambda k, e: self._init_with(k, shard, e), len(keys))
+        return over_seeds(keys, env_state)
 
     @staticmethod
     def _env_key(key: jax.Array, shard: jax.Array | int) -> jax.Array:
@@ -539,11 +541,12 @@ class Learner:
         `folded_vmap`'s batching rule), which doubled the chunk's trace time
         (benchmarks/trace_time.py)."""
         num_seeds = jax.tree.leaves(ts.rng)[0].shape[0]
+        over_seeds = functools.partial(vmap_leading, size=num_seeds)
 
         def step(ts, t):
-            return self._step(ts, t, jax.vmap, fold_seeds(self.benv.step, num_seeds))
+            return self._step(ts, t, over_seeds, fold_seeds(self.benv.step, num_seeds))
 
-        return self._chunk(ts, t0, jax.vmap, step)
+        return self._chunk(ts, t0, over_seeds, step)
 
     def _chunk(self, ts, t0, over_seeds, step):
         self.trace_count += 1
@@ -625,7 +628,8 @@ class Learner:
         if num_seeds is None:
             over, env_step, reset = _unbatched, benv.step, benv.reset
         else:
-            over, env_step = jax.vmap, fold_seeds(benv.step, num_seeds)
+            over = functools.partial(vmap_leading, size=num_seeds)
+            env_step = fold_seeds(benv.step, num_seeds)
             key = jnp.broadcast_to(key, (num_seeds, *key.shape))
             reset_from_keys = fold_seeds(benv.reset_from_keys, num_seeds)
             reset = lambda k: reset_from_keys(jax.vmap(benv.env_keys)(k))  # noqa: E731
@@ -695,6 +699,26 @@ class Learner:
         traj["max_potential"] = traj["task_potential"].max(-2)
         traj["return"] = traj["reward"].sum(-2)
         return traj
+
+
+def vmap_leading(f, size: int, in_axes=0, axis_name: str | None = None):
+    """`jax.vmap(f, in_axes, axis_name=axis_name)` over a leading axis of `size`; for size 1, `f`
+    on the squeezed inputs with the axis put back on its outputs. The same values, but nothing
+    is batched: tracing a vmap of the chunk batches every op of its scan (the MJX step's loops
+    included) a second time, which took most of the CPU quickstart's one-seed lowering time
+    (benchmarks/RESULTS.md)."""
+    if size != 1:
+        return jax.vmap(f, in_axes=in_axes, axis_name=axis_name)
+
+    def one(*args):
+        axes = in_axes if isinstance(in_axes, (tuple, list)) else (in_axes,) * len(args)
+        squeezed = [
+            a if ax is None else jax.tree.map(lambda x: x[0], a)
+            for a, ax in zip(args, axes, strict=True)
+        ]
+        return jax.tree.map(lambda x: x[None], f(*squeezed))
+
+    return one
 
 
 def _unbatched(f):
