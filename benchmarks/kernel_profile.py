@@ -45,6 +45,7 @@ SCOPES = (
     "update",
     "replay_sample",
     "losses",
+    "targets",
     "optimizer",
 )
 _INSTR = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=.*?metadata=\{[^}]*op_name=\"([^\"]*)\"")

@@ -191,6 +191,44 @@ class Learner:
         q = self.nets.q_values(critic_k, obs * self.critic_mask[k], action).min(0)
         return q - self.alpha[k] * logp, action, logp
 
+    def default_option_value(self, critic_k, k, obs, stage_values):
+        """`option_value` of an option without an actor: Q(s, k) of its default action [B]
+        (log π = 0), with no actor forward pass."""
+        action = jax.vmap(self.spec.default_actions)(obs, stage_values)[:, k]
+        return self.nets.q_values(critic_k, obs * self.critic_mask[k], action).min(0)
+
+    def option_values_at(self, actors, critics, ks, obs, stage_values, keys):
+        """`option_value` [P, B] of the options `ks`, a static list [P] (repeats allowed), each
+        on its own batch of states (obs [P, B, D], stage_values [P, B, S]) or all on one shared
+        batch (obs [B, D], stage_values [B, S]); `actors` and `critics` are stacked over every
+        option, `keys` is [P]. The options without an actor (grasp, in both thesis tasks) are
+        evaluated apart, by `default_option_value`: vmapped with the others they would each
+        cost an actor forward pass whose action is discarded."""
+        ks = np.asarray(ks)
+        axis = None if obs.ndim == 2 else 0
+        parts, order = [], []
+        for sel in (
+            np.flatnonzero(self.spec.has_actor[ks]),
+            np.flatnonzero(~self.spec.has_actor[ks]),
+        ):
+            if sel.size == 0:
+                continue
+            k_sel = ks[sel]
+            states = (obs, stage_values) if axis is None else (obs[sel], stage_values[sel])
+            critic = _index(critics, k_sel)
+            if self.spec.has_actor[k_sel[0]]:
+                v = jax.vmap(
+                    lambda a, c, k, o, s, kk: self.option_value(a, c, k, o, s, kk)[0],
+                    in_axes=(0, 0, 0, axis, axis, 0),
+                )(_index(actors, k_sel), critic, jnp.asarray(k_sel), *states, keys[sel])
+            else:
+                v = jax.vmap(self.default_option_value, in_axes=(0, 0, axis, axis))(
+                    critic, jnp.asarray(k_sel), *states
+                )
+            parts.append(v)
+            order.append(sel)
+        return jnp.concatenate(parts)[np.argsort(np.concatenate(order))]
+
     def all_option_values(self, params, critics, env_state, key, obs=None, stage_values=None):
         """Q(s, k) for every option k at the given states: [B, N] (zeros unless option-critic)."""
         obs = env_state.obs if obs is None else obs
@@ -198,22 +236,27 @@ class Learner:
         if self.spec.execution != "option-critic":
             return jnp.zeros((obs.shape[0], self.num_options))
         keys = jax.random.split(key, self.num_options)
-        v = jax.vmap(
-            lambda a, c, k, kk: self.option_value(a, c, k, obs, sv, kk)[0],
-        )(params["actor"], critics, jnp.arange(self.num_options), keys)
-        return v.T
+        ks = np.arange(self.num_options)
+        return self.option_values_at(params["actor"], critics, ks, obs, sv, keys).T
 
     def act(self, params, option, obs, stage_values, key, deterministic=False):
-        """Algorithm 4 line 2 for a batch of envs, each under its own option: actions [E, A]."""
+        """Algorithm 4 line 2 for a batch of envs, each under its own option: actions [E, A].
+        Only the options with an actor run one; the others' actions are all default."""
         keys = jax.random.split(key, self.num_options)
-        a_all, _ = jax.vmap(
+        e = jnp.arange(obs.shape[0])
+        defaults = jax.vmap(self.spec.default_actions)(obs, stage_values)  # [E, N, A]
+        idx = np.flatnonzero(self.spec.has_actor)
+        if idx.size == 0:
+            return defaults[e, option]
+        a_sub, _ = jax.vmap(
             lambda p, k, kk: self.nets.sample_action(
                 p, obs * self.actor_mask[k], self.learned[k], kk, deterministic
             )
-        )(params["actor"], jnp.arange(self.num_options), keys)  # [N, E, A]
-        e = jnp.arange(obs.shape[0])
-        defaults = jax.vmap(self.spec.default_actions)(obs, stage_values)  # [E, N, A]
-        return self.spec.combine(option, a_all[option, e], defaults[e, option])
+        )(_index(params["actor"], idx), jnp.asarray(idx), keys[idx])  # [N_actor, E, A]
+        row = np.zeros(self.num_options, np.int32)  # an option without actor reads row 0, unused
+        row[idx] = np.arange(idx.size)
+        learned = a_sub[jnp.asarray(row)[option], e]
+        return self.spec.combine(option, learned, defaults[e, option])
 
     def termination_probs(self, params, option, obs):
         """β_ω(s) of each env's current option: [E]."""
@@ -338,38 +381,85 @@ class Learner:
     def value_loss(self, own, omega, target_own, params_all, targets_all, batch, key):
         """Critic (lines 10-11) and termination (line 13) losses of option `omega`: (loss, aux).
         No gradient reaches `own["actor"]`: the target's actions come from a frozen copy."""
-        cfg, n = self.agent, self.num_options
-        k_own, k_next, _ = jax.random.split(key, 3)  # the third is the actor loss's
-        s, a = batch["obs"], batch["action"]
-        s2, sv2 = batch["next_obs"], batch["next_stage_values"]
         frozen_actor = jax.lax.stop_gradient(own["actor"])
+        v_own, v_next = self.next_values(
+            omega, frozen_actor, target_own, params_all, targets_all, batch, key
+        )
+        return self.value_loss_given(own, omega, batch, v_own, v_next)
 
+    def target_options(self) -> np.ndarray:
+        """The options k [N, K] whose values Q(s', k) option ω's target needs (static): ω and
+        its chain successor ω'; every option (V_Ω, option-critic); ω alone (sac)."""
+        n = self.num_options
+        if self.spec.execution == "options-chain":
+            return np.stack([np.arange(n), chain_next(np.arange(n), n)], axis=1)
+        if self.spec.execution == "option-critic":
+            return np.tile(np.arange(n), (n, 1))
+        return np.arange(n)[:, None]
+
+    def _value_keys(self, key):
+        """The keys [K] of the target's action samples for one option's loss `key`."""
+        k_own, k_next, _ = jax.random.split(key, 3)  # the third is the actor loss's
+        if self.spec.execution == "options-chain":
+            return jnp.stack([k_own, k_next])
+        if self.spec.execution == "option-critic":
+            return jax.random.split(k_next, self.num_options)
+        return k_own[None]
+
+    def _own_and_next(self, values, omega):
+        """(Q(s', ω), Q(s', ω') or V_Ω(s')) [B] from the values [K, B] of `target_options`."""
+        if self.spec.execution == "options-chain":
+            return values[0], values[1]
+        if self.spec.execution == "option-critic":
+            probs = jax.nn.softmax(values / self.agent.option_temperature, axis=0)
+            # Q(s', ω) is the same sample as inside V_Ω: a lower-variance advantage.
+            return values[omega], jnp.sum(probs * values, axis=0)
+        return values[0], values[0]
+
+    def next_values(self, omega, actor_own, target_own, params_all, targets_all, batch, key):
+        """Q(s', ω) and Q(s', ω') (or V_Ω(s')) [B] for option `omega` (traced) on its batch, from
+        the target critics: the reference for `target_values`, which computes every option's."""
+        s2, sv2 = batch["next_obs"], batch["next_stage_values"]
+        keys = self._value_keys(key)
+        value = lambda p, c, k, kk: self.option_value(p, c, k, s2, sv2, kk)[0]  # noqa: E731
         if self.spec.execution == "options-chain":
             # Q(s', ω) and Q(s', ω') as one evaluation vmapped over the pair (ω, ω'), not two.
-            nxt = chain_next(omega, n)
+            nxt = chain_next(omega, self.num_options)
             pair = lambda own_x, all_x: jax.tree.map(  # noqa: E731
                 lambda o, x: jnp.stack([o, x[nxt]]), own_x, all_x
             )
-            v_own, v_next = jax.vmap(
-                lambda p, c, k, kk: self.option_value(p, c, k, s2, sv2, kk)[0]
-            )(
-                pair(frozen_actor, params_all["actor"]),
+            values = jax.vmap(value)(
+                pair(actor_own, params_all["actor"]),
                 pair(target_own, targets_all),
                 jnp.stack([omega, nxt]),
-                jnp.stack([k_own, k_next]),
+                keys,
             )
         elif self.spec.execution == "option-critic":
-            keys = jax.random.split(k_next, n)
-            vals = jax.vmap(lambda p, c, k, kk: self.option_value(p, c, k, s2, sv2, kk)[0])(
-                params_all["actor"], targets_all, jnp.arange(n), keys
-            )  # [N, B]
-            probs = jax.nn.softmax(vals / cfg.option_temperature, axis=0)
-            v_next = jnp.sum(probs * vals, axis=0)  # V_Ω(s')
-            v_own = vals[omega]  # the same sample as inside V_Ω: a lower-variance advantage
+            n = self.num_options
+            values = jax.vmap(value)(params_all["actor"], targets_all, jnp.arange(n), keys)
         else:
-            v_own, _, _ = self.option_value(frozen_actor, target_own, omega, s2, sv2, k_own)
-            v_next = v_own
+            values = value(actor_own, target_own, omega, keys[0])[None]
+        return self._own_and_next(values, omega)
 
+    def target_values(self, params, target_critic, batch, keys):
+        """`next_values` of every option on its own batch at once, ([N, B], [N, B]): the
+        evaluations Q(s'_ω, k) of `target_options` flattened into one static list, so that
+        the options without an actor skip the actor (`option_values_at`)."""
+        ks = self.target_options()
+        n, k = ks.shape
+        reads = np.repeat(np.arange(n), k)  # the batch each evaluation reads
+        value_keys = jax.vmap(self._value_keys)(keys).reshape(n * k, *keys.shape[1:])
+        s2, sv2 = batch["next_obs"][reads], batch["next_stage_values"][reads]
+        values = self.option_values_at(
+            params["actor"], target_critic, ks.ravel(), s2, sv2, value_keys
+        )
+        values = values.reshape(n, k, -1)
+        return jax.vmap(self._own_and_next)(values, jnp.arange(n))
+
+    def value_loss_given(self, own, omega, batch, v_own, v_next):
+        """`value_loss` given the target's option values Q(s', ω) and Q(s', ω') or V_Ω(s')."""
+        cfg = self.agent
+        s, a, s2 = batch["obs"], batch["action"], batch["next_obs"]
         if self.spec.terminates:
             beta = self.nets.termination_prob(own["termination"], s2 * self.term_mask[omega])
         else:
@@ -453,19 +543,19 @@ class Learner:
         the critic and termination losses vmapped over all options, the actor losses over those
         with an actor (`_actor_grads`). `batch` and `keys` are per option."""
 
-        def value_grads(omega, own, target_own, batch_o, key_o):
+        def value_grads(omega, own, batch_o, v_own, v_next):
             def loss(critic_and_termination):
                 own_ct = {**own, **critic_and_termination}
-                return self.value_loss(
-                    own_ct, omega, target_own, params, target_critic, batch_o, key_o
-                )
+                return self.value_loss_given(own_ct, omega, batch_o, v_own, v_next)
 
             return jax.grad(loss, has_aux=True)(
                 {"critic": own["critic"], "termination": own["termination"]}
             )
 
+        with jax.named_scope("targets"):
+            v_own, v_next = self.target_values(params, target_critic, batch, keys)
         n = self.num_options
-        grads, aux = jax.vmap(value_grads)(jnp.arange(n), params, target_critic, batch, keys)
+        grads, aux = jax.vmap(value_grads)(jnp.arange(n), params, batch, v_own, v_next)
         grads["actor"], aux_actor = self._actor_grads(params, batch, keys)
         return grads, {**aux, **aux_actor}
 

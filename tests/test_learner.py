@@ -159,13 +159,22 @@ def test_default_action_merge(env, learner):
     obs = jnp.zeros((3, env.observation_size))
     sv = jnp.zeros((3, 5))
     option = jnp.array([0, 1, 4])
-    actions = learner.act(
-        learner.init(jax.random.PRNGKey(0)).params, option, obs, sv, jax.random.PRNGKey(1)
-    )
+    params, key = learner.init(jax.random.PRNGKey(0)).params, jax.random.PRNGKey(1)
+    actions = learner.act(params, option, obs, sv, key)
     assert float(actions[0, 2]) == -1.0 and float(actions[2, 2]) == -1.0  # move: press off
     np.testing.assert_array_equal(actions[1], [0.0, 0.0, 1.0])  # turn on: fixed entirely
     assert np.all(np.abs(np.asarray(actions[[0, 2], :2])) < 1.0)  # learned dims from the actor
     assert np.any(np.asarray(actions[[0, 2], :2]) != 0.0)
+    # ... each env's from its own option's actor (only the options with an actor run one).
+    keys = jax.random.split(key, learner.num_options)
+    for e, k in ((0, 0), (2, 4)):
+        own, _ = learner.nets.sample_action(
+            jax.tree.map(lambda x, k=k: x[k], params["actor"]),
+            obs * learner.actor_mask[k],
+            learner.learned[k],
+            keys[k],
+        )
+        np.testing.assert_allclose(actions[e, :2], own[e, :2], rtol=1e-6)
 
 
 def test_masked_inputs_have_zero_gradient(learner):
@@ -237,12 +246,15 @@ def test_update_of_one_option_leaves_the_others_untouched(learner, env):
             assert changed.tolist() == [False, False, True, False, False], name
 
 
-def test_option_grads_equal_the_gradient_of_the_whole_option_loss(env):
-    """`update` differentiates the critic and termination losses of every option and the actor
-    loss only of the options with an actor; that is the gradient of each option's whole loss
-    (Algorithm 5 lines 10-13), with zero actor gradients for the switch-pressing options."""
-    lr = Learner(env, AgentConfig(**TINY, execution="options-chain"), TrainConfig(num_envs=4))
-    assert not lr.spec.has_actor.all() and lr.spec.has_actor.any()
+@pytest.mark.parametrize("execution", ["options-chain", "option-critic", "sac"])
+def test_option_grads_equal_the_gradient_of_the_whole_option_loss(env, execution):
+    """`update` computes every option's target values at once, the options without an actor
+    evaluated without one, then differentiates the critic and termination losses of every option
+    and the actor loss only of the options with an actor; that is the gradient of each option's
+    whole loss (Algorithm 5 lines 10-13, each option's target computed on its own), with zero
+    actor gradients for the switch-pressing options."""
+    lr = Learner(env, AgentConfig(**TINY, execution=execution), TrainConfig(num_envs=4))
+    assert lr.spec.has_actor.any() and (execution == "sac") == lr.spec.has_actor.all()
     ts = lr.init(jax.random.PRNGKey(0))
     ts = ts.replace(target_critic=jax.tree.map(lambda x: x + 0.05, ts.target_critic))
     b, n = 16, lr.num_options
