@@ -197,24 +197,24 @@ class Learner:
         action = jax.vmap(self.spec.default_actions)(obs, stage_values)[:, k]
         return self.nets.q_values(critic_k, obs * self.critic_mask[k], action).min(0)
 
-    def option_values_at(self, actors, critics, ks, obs, stage_values, keys):
-        """`option_value` [P, B] of the options `ks`, a static list [P] (repeats allowed), each
-        on its own batch of states (obs [P, B, D], stage_values [P, B, S]) or all on one shared
-        batch (obs [B, D], stage_values [B, S]); `actors` and `critics` are stacked over every
-        option, `keys` is [P]. The options without an actor (grasp, in both thesis tasks) are
-        evaluated apart, by `default_option_value`: vmapped with the others they would each
-        cost an actor forward pass whose action is discarded."""
+    def option_values_at(self, actors, critics, ks, obs, stage_values, keys, reads=None):
+        """`option_value` [P, B] of the options `ks`, a static list [P] (repeats allowed): all on
+        one batch of states (obs [B, D], stage_values [B, S]), or, with `reads` (static [P]),
+        evaluation p on batch `reads[p]` of obs [M, B, D] and stage_values [M, B, S]. `actors`
+        and `critics` are stacked over every option, `keys` is [P]. The options without an actor
+        (grasp, in both thesis tasks) are evaluated apart, by `default_option_value`: vmapped
+        with the others they would each cost an actor forward pass whose action is discarded."""
         ks = np.asarray(ks)
-        axis = None if obs.ndim == 2 else 0
+        axis = None if reads is None else 0
         parts, order = [], []
-        for sel in (
-            np.flatnonzero(self.spec.has_actor[ks]),
-            np.flatnonzero(~self.spec.has_actor[ks]),
-        ):
+        has = self.spec.has_actor[ks]
+        for sel in (np.flatnonzero(has), np.flatnonzero(~has)):
             if sel.size == 0:
                 continue
             k_sel = ks[sel]
-            states = (obs, stage_values) if axis is None else (obs[sel], stage_values[sel])
+            states = (obs, stage_values)
+            if reads is not None:
+                states = (obs[reads[sel]], stage_values[reads[sel]])
             critic = _index(critics, k_sel)
             if self.spec.has_actor[k_sel[0]]:
                 v = jax.vmap(
@@ -449,9 +449,9 @@ class Learner:
         n, k = ks.shape
         reads = np.repeat(np.arange(n), k)  # the batch each evaluation reads
         value_keys = jax.vmap(self._value_keys)(keys).reshape(n * k, *keys.shape[1:])
-        s2, sv2 = batch["next_obs"][reads], batch["next_stage_values"][reads]
+        s2, sv2 = batch["next_obs"], batch["next_stage_values"]
         values = self.option_values_at(
-            params["actor"], target_critic, ks.ravel(), s2, sv2, value_keys
+            params["actor"], target_critic, ks.ravel(), s2, sv2, value_keys, reads
         )
         values = values.reshape(n, k, -1)
         return jax.vmap(self._own_and_next)(values, jnp.arange(n))
