@@ -177,6 +177,28 @@ def test_default_action_merge(env, learner):
         np.testing.assert_allclose(actions[e, :2], own[e, :2], rtol=1e-6)
 
 
+def test_option_critic_values_of_every_option_match_each_options_own(env):
+    """π_Ω's option values evaluate the options without an actor apart, without one: the values
+    equal `option_value` of each option on its own (Eq. 3.13 with the target critics)."""
+    lr = Learner(env, AgentConfig(**TINY, execution="option-critic"), TrainConfig(num_envs=4))
+    ts = lr.init(jax.random.PRNGKey(0))
+    k_obs, k_sv, key = jax.random.split(jax.random.PRNGKey(1), 3)
+    obs = jax.random.normal(k_obs, (6, env.observation_size))
+    sv = jax.random.uniform(k_sv, (6, 5))
+    values = lr.all_option_values(ts.params, ts.target_critic, None, key, obs, sv)
+    keys = jax.random.split(key, lr.num_options)
+    for k in range(lr.num_options):
+        own = lr.option_value(
+            jax.tree.map(lambda x, k=k: x[k], ts.params["actor"]),
+            jax.tree.map(lambda x, k=k: x[k], ts.target_critic),
+            k,
+            obs,
+            sv,
+            keys[k],
+        )[0]
+        np.testing.assert_allclose(values[:, k], own, rtol=1e-5, atol=1e-6)
+
+
 def test_masked_inputs_have_zero_gradient(learner):
     params = learner.init(jax.random.PRNGKey(0)).params
     obs = jnp.ones((learner.env.observation_size,))
