@@ -61,8 +61,11 @@ class TrainState:
     ep_max_potential: jax.Array  # [E] max Φ_task of the running episode
 
 
-def _index(tree, k):
-    return jax.tree.map(lambda x: x[k], tree)
+def _take(tree, idx: np.ndarray):
+    """The entries `idx` (static) of a tree stacked on a leading axis; the tree itself where
+    `idx` is every entry in order, so a full subset costs no gather."""
+    full = jax.tree.leaves(tree)[0].shape[0]
+    return tree if np.array_equal(idx, np.arange(full)) else jax.tree.map(lambda x: x[idx], tree)
 
 
 def _where(mask, new, old):
@@ -207,20 +210,20 @@ class Learner:
         ks = np.asarray(ks)
         axis = None if reads is None else 0
         parts, order = [], []
-        has = self.spec.has_actor[ks]
-        for sel in (np.flatnonzero(has), np.flatnonzero(~has)):
+        for with_actor in (True, False):
+            sel = np.flatnonzero(self.spec.has_actor[ks] == with_actor)
             if sel.size == 0:
                 continue
             k_sel = ks[sel]
             states = (obs, stage_values)
             if reads is not None:
                 states = (obs[reads[sel]], stage_values[reads[sel]])
-            critic = _index(critics, k_sel)
-            if self.spec.has_actor[k_sel[0]]:
+            critic = _take(critics, k_sel)
+            if with_actor:
                 v = jax.vmap(
                     lambda a, c, k, o, s, kk: self.option_value(a, c, k, o, s, kk)[0],
                     in_axes=(0, 0, 0, axis, axis, 0),
-                )(_index(actors, k_sel), critic, jnp.asarray(k_sel), *states, keys[sel])
+                )(_take(actors, k_sel), critic, jnp.asarray(k_sel), *states, keys[sel])
             else:
                 v = jax.vmap(self.default_option_value, in_axes=(0, 0, axis, axis))(
                     critic, jnp.asarray(k_sel), *states
@@ -252,7 +255,7 @@ class Learner:
             lambda p, k, kk: self.nets.sample_action(
                 p, obs * self.actor_mask[k], self.learned[k], kk, deterministic
             )
-        )(_index(params["actor"], idx), jnp.asarray(idx), keys[idx])  # [N_actor, E, A]
+        )(_take(params["actor"], idx), jnp.asarray(idx), keys[idx])  # [N_actor, E, A]
         row = np.zeros(self.num_options, np.int32)  # an option without actor reads row 0, unused
         row[idx] = np.arange(idx.size)
         learned = a_sub[jnp.asarray(row)[option], e]
@@ -569,17 +572,15 @@ class Learner:
         zeros = jax.tree.map(jnp.zeros_like, params["actor"])
         if idx.size == 0:
             return zeros, {"actor_loss": jnp.zeros((n,)), "entropy": jnp.zeros((n,))}
-        every = idx.size == n
-        pick = (lambda x: x) if every else (lambda x: x[idx])
 
         def grads_of(omega, actor, critic, batch_o, key_o):
             return jax.grad(self.actor_loss, has_aux=True)(actor, critic, omega, batch_o, key_o)
 
         g, aux = jax.vmap(grads_of)(
             jnp.asarray(idx),
-            *jax.tree.map(pick, (params["actor"], params["critic"], batch, keys)),
+            *(_take(x, idx) for x in (params["actor"], params["critic"], batch, keys)),
         )
-        if every:
+        if idx.size == n:
             return g, aux
         put = lambda full, sub: full.at[idx].set(sub)  # noqa: E731
         return jax.tree.map(put, zeros, g), jax.tree.map(lambda a: put(jnp.zeros((n,)), a), aux)
