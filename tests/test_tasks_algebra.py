@@ -82,10 +82,15 @@ def test_subtask_rewards_telescope_and_match_the_printed_programs(case):
     s, s_next = jnp.array(f, jnp.float32), jnp.array(f_next, jnp.float32)
     rewards = np.asarray(task.subtask_rewards(s, s_next), np.float64)
     delta = float(task.potential(s_next) - task.potential(s))
-    scale = max(1.0, abs(def5_program(kinds, f)), abs(def5_program(kinds, f_next)))
+    expected = [def6_program(kinds, i, f, f_next) for i in range(len(kinds))]
+    # float32 rounding grows with the terms that cancel in the sum (a gate opening pays the
+    # whole block of following potentials, which their own rewards then take back), not only
+    # with the potentials themselves.
+    scale = max(
+        1.0, abs(def5_program(kinds, f)), abs(def5_program(kinds, f_next)), np.abs(expected).sum()
+    )
     assert rewards.sum() == pytest.approx(delta, abs=1e-5 * scale)
     assert float(task.potential(s)) == pytest.approx(def5_program(kinds, f), rel=1e-5)
-    expected = [def6_program(kinds, i, f, f_next) for i in range(len(kinds))]
     np.testing.assert_allclose(rewards, expected, rtol=1e-5, atol=1e-4)
 
 
