@@ -475,10 +475,14 @@ class Learner:
         l_term = (
             losses.termination_loss(beta, v_own, v_next, kappa) if self.spec.terminates else 0.0
         )
+        # What terminating is worth over continuing at s', which β's update follows: per state
+        # the termination loss is least at β = σ(gain / κ) (docs/learner.md, "Diagnostics").
+        gain = (v_next - v_own).mean() if self.spec.terminates else 0.0
         aux = {
             "critic_loss": l_critic,
             "termination_loss": jnp.asarray(l_term),
             "q_mean": q.mean(),
+            "switch_gain": jnp.asarray(gain),
         }
         return l_critic + l_term, aux
 
@@ -849,7 +853,14 @@ def summarize(sums: dict, names: tuple[str, ...]) -> dict:
         out[f"options/{name}/share"] = steps[i] / jnp.maximum(steps.sum(), 1.0)
         out[f"options/{name}/mean_duration"] = steps[i] / jnp.maximum(sums["option_starts"][i], 1.0)
         out[f"options/{name}/mean_beta"] = sums["beta_sum"][i] / jnp.maximum(steps[i], 1.0)
-        for k in ("critic_loss", "actor_loss", "termination_loss", "q_mean", "entropy"):
+        for k in (
+            "critic_loss",
+            "actor_loss",
+            "termination_loss",
+            "q_mean",
+            "switch_gain",
+            "entropy",
+        ):
             out[f"loss/{name}/{k}"] = sums[k][i] / upd[i]
     out["train/updates"] = sums["updated"].sum()
     return out

@@ -300,8 +300,12 @@ def test_option_grads_equal_the_gradient_of_the_whole_option_loss(env, execution
 
     ref, ref_aux = jax.jit(jax.vmap(whole))(jnp.arange(n), ts.params, ts.target_critic, batch, keys)
     jax.tree.map(lambda a, r: np.testing.assert_allclose(a, r, atol=1e-6), grads, ref)
-    for key in ("critic_loss", "termination_loss", "actor_loss", "q_mean"):
+    for key in ("critic_loss", "termination_loss", "actor_loss", "q_mean", "switch_gain"):
         np.testing.assert_allclose(aux[key], ref_aux[key], rtol=1e-6, atol=1e-6)
+    v_own, v_next = jax.jit(lr.target_values)(ts.params, ts.target_critic, batch, keys)
+    gain = (v_next - v_own).mean(-1) if lr.spec.terminates else np.zeros(n)
+    np.testing.assert_allclose(aux["switch_gain"], gain, rtol=1e-5, atol=1e-5)
+    assert execution == "sac" or np.all(np.asarray(aux["switch_gain"]) != 0.0)
     actor_norm = np.array(
         [sum(float(jnp.abs(x[i]).sum()) for x in jax.tree.leaves(grads["actor"])) for i in range(n)]
     )
