@@ -112,6 +112,12 @@ def _per_option_map(f, value):
     return tuple(f(v) for v in value) if isinstance(value, tuple) else f(value)
 
 
+def _times_ten(rate: float) -> float:
+    """10 x a rate, rounded to 6 significant digits (so that config.json prints 3e-4, not
+    0.00030000000000000003)."""
+    return float(f"{10 * rate:.6g}")
+
+
 def gpu_variant(factory):
     """The thesis's networks and entropy coefficients for thousands of envs on one GPU.
 
@@ -131,8 +137,8 @@ def gpu_variant(factory):
             learning_starts=10_000,
             updates_per_step=4,
             actor_lr=_per_option_map(lambda v: min(v, 3e-4), base.actor_lr),
-            critic_lr=_per_option_map(lambda v: 10 * v, base.critic_lr),
-            termination_lr=_per_option_map(lambda v: 10 * v, base.termination_lr),
+            critic_lr=_per_option_map(_times_ten, base.critic_lr),
+            termination_lr=_per_option_map(_times_ten, base.termination_lr),
         )
 
     return make
