@@ -837,6 +837,17 @@ def fold_seeds(f, num_seeds: int):
     return g
 
 
+# The per-option update statistics (`value_loss_given`, `actor_loss`), averaged over updates.
+UPDATE_METRICS = (
+    "critic_loss",
+    "actor_loss",
+    "termination_loss",
+    "q_mean",
+    "switch_gain",
+    "entropy",
+)
+
+
 def summarize(sums: dict, names: tuple[str, ...]) -> dict:
     """Chunk sums -> namespaced metrics (pure jnp; NaN where no episode ended in the chunk)."""
     eps = sums["episodes"]
@@ -853,14 +864,7 @@ def summarize(sums: dict, names: tuple[str, ...]) -> dict:
         out[f"options/{name}/share"] = steps[i] / jnp.maximum(steps.sum(), 1.0)
         out[f"options/{name}/mean_duration"] = steps[i] / jnp.maximum(sums["option_starts"][i], 1.0)
         out[f"options/{name}/mean_beta"] = sums["beta_sum"][i] / jnp.maximum(steps[i], 1.0)
-        for k in (
-            "critic_loss",
-            "actor_loss",
-            "termination_loss",
-            "q_mean",
-            "switch_gain",
-            "entropy",
-        ):
+        for k in UPDATE_METRICS:
             out[f"loss/{name}/{k}"] = sums[k][i] / upd[i]
     out["train/updates"] = sums["updated"].sum()
     return out

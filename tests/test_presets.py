@@ -83,14 +83,14 @@ def test_fast_and_gpu_presets_change_only_what_they_name(env, execution):
     def per_option(x):
         return x if isinstance(x, tuple) else (x,)
 
-    times_ten = lambda v: tuple(float(f"{10 * r:.6g}") for r in per_option(v))  # noqa: E731
-    assert per_option(gpu["critic_lr"]) == times_ten(thesis["critic_lr"])
-    assert per_option(gpu["termination_lr"]) == times_ten(thesis["termination_lr"])
+    # 10x the thesis's critic and termination rates, exactly as printed (a config.json shows
+    # 0.0003, not 0.00030000000000000003); actor rates capped at 3e-4.
+    critic = {"bring_ball": (3e-4,) * 3, "door": (1e-3, 1e-3, 3e-4)}[env]
+    assert per_option(gpu["critic_lr"]) == ((3e-4,) if execution == "sac" else critic)
+    assert set(per_option(gpu["termination_lr"])) == {5e-6}
     capped = tuple(min(r, 3e-4) for r in per_option(thesis["actor_lr"]))
     assert per_option(gpu["actor_lr"]) == capped
     assert (gpu["batch_size"], gpu["updates_per_step"]) == (1024, 4)
-    # Rounded to the printed digits: a config.json shows 0.0003, not 0.00030000000000000003.
-    assert all(repr(r) in ("0.0003", "0.001", "5e-06") for r in per_option(gpu["critic_lr"]))
     allowed = {"batch_size", "updates_per_step", "actor_lr", "critic_lr", "termination_lr"}
     assert changed(gpu) - {"buffer_size", "learning_starts"} <= allowed
 
