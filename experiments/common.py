@@ -25,7 +25,7 @@ import numpy as np
 import envs
 from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import EXECUTION_MODELS, TrainConfig, check_compatible, to_json
-from seqsoac_jax.evaluation import option_use
+from seqsoac_jax.evaluation import option_use, switch_gains, switching
 from seqsoac_jax.presets import preset
 from seqsoac_jax.train import Learner
 
@@ -367,7 +367,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     summary, traj = evaluate_run(learner, params, target_critic, cfg.eval_episodes, key)
     if primary:
         save_evaluation(run_dir, summary, traj, learner.spec.names)
-        print("evaluation:", json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}))
+        print("evaluation:", json.dumps(_brief(summary)))
     if args.check_physics is not None and args.check_physics != args.physics:
         other_env = envs.make_simulated(env_name, args.check_physics, args.models)
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
@@ -376,8 +376,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         summary["eval/physics"] = args.check_physics
         if primary:
             save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
-            brief = {k: v for k, v in summary.items() if "per_seed" not in k}
-            print(f"evaluation under {args.check_physics!r} physics:", json.dumps(brief))
+            print(f"evaluation under {args.check_physics!r} physics:", json.dumps(_brief(summary)))
     if args.plot and primary:
         from experiments.plot import main as plot_main
 
@@ -513,14 +512,22 @@ def save_evaluation(
         task_potential=traj["task_potential"],
         stage_values=traj["stage_values"],
         reward=traj["reward"],
+        beta=traj["beta"],
+        option_values=traj["option_values"],
+        switch_gain=traj["switch_gain"],
         option_names=np.array(option_names),
     )
 
 
+def _brief(summary: dict) -> dict:
+    """The evaluation summary's headline figures, for the console (eval.json has them all)."""
+    return {k: v for k, v in summary.items() if "per_seed" not in k and k != "eval/switching"}
+
+
 def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key):
     """(summary, trajectories) of a deterministic evaluation of every seed: max potential,
-    return, option use. The networks are a run's [devices, seeds, ...] (the same on every
-    device)."""
+    return, option use, and why the options hand over where they do (`eval/switching`). The
+    networks are a run's [devices, seeds, ...] (the same on every device)."""
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
     ev = jax.jit(lambda p, t, k: learner.evaluate_seeds(p, t, k, num_episodes))
     traj = jax.device_get(ev(params, target_critic, key))
@@ -539,6 +546,23 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
             return None
         return float(np.mean([u[key].mean() for u in per_seed_use]))
 
+    switch = switching(
+        learner.env.task,
+        learner.spec.names,
+        learner.spec.execution,
+        np.asarray(learner.kappa),
+        traj["option"],
+        traj["option_values"],
+        traj["beta"],
+        traj["next_stage_values"],
+        learner.agent.option_temperature,
+    )
+    traj["switch_gain"] = switch_gains(
+        learner.spec.execution,
+        traj["option"],
+        traj["option_values"],
+        learner.agent.option_temperature,
+    ).astype(np.float32)
     max_pot = traj["max_potential"].mean(1)
     return {
         "eval/max_task_potential": float(max_pot.mean()),
@@ -549,4 +573,5 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
         "eval/partition_score_whole_episode": partition("partitioned_whole"),
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
+        "eval/switching": switch,
     }, traj

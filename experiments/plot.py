@@ -9,7 +9,9 @@
   shows progress before the first 500-step episode ends): `running_max_task_potential.png/.csv`;
 - return over training of the options agents (Figs. 4.3, 4.8): `episode_return.png/.csv`;
 - option in use and composite task potential over a test episode (Figs. 4.4, 4.9):
-  `option_use_<agent>.png/.csv`, from the run's `eval.npz`.
+  `option_use_<agent>.png/.csv`, from the run's `eval.npz`; under it (no thesis figure) the β
+  of the option in use and the switch gain at each step, Q(s', ω') − Q(s', ω) for the chain and
+  V_Ω(s') − Q(s', ω) for option-critic: terminating pays where the gain is positive.
 """
 
 from __future__ import annotations
@@ -148,12 +150,25 @@ def plot_option_use(run: dict, path: str, seed: int = 0, episode: int = 0):
     potential = ev["task_potential"][seed, :, episode]
     names = [str(n) for n in ev["option_names"]]
     t = np.arange(len(option))
+    # β of the option in use and what terminating gains over continuing at the same state
+    # (evaluations written before these were recorded have neither: one panel, as before).
+    switch = run["agent"] != "sac" and "beta" in ev and "switch_gain" in ev
+    beta = ev["beta"][seed, :, episode] if switch else None
+    gain = ev["switch_gain"][seed, :, episode] if switch else None
     with open(path + ".csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["step", "option", "option_name", "task_potential"])
+        w.writerow(
+            ["step", "option", "option_name", "task_potential"] + ["beta", "switch_gain"] * switch
+        )
         for i in t:
-            w.writerow([int(i), int(option[i]), names[int(option[i])], f"{potential[i]:.6g}"])
-    fig, ax = plt.subplots(figsize=(7, 3.5), dpi=100)
+            row = [int(i), int(option[i]), names[int(option[i])], f"{potential[i]:.6g}"]
+            w.writerow(row + ([f"{beta[i]:.6g}", f"{gain[i]:.6g}"] if switch else []))
+    if switch:
+        fig, (ax, ax3) = plt.subplots(
+            2, 1, figsize=(7, 5.5), dpi=100, sharex=True, height_ratios=(3, 2)
+        )
+    else:
+        fig, ax = plt.subplots(figsize=(7, 3.5), dpi=100)
     ax.step(t, option, where="post", color="tab:blue")
     ax.set_yticks(range(len(names)), names)
     ax.set_xlabel("step")
@@ -162,6 +177,16 @@ def plot_option_use(run: dict, path: str, seed: int = 0, episode: int = 0):
     ax2.plot(t, potential, color="tab:red")
     ax2.set_ylabel("composite task potential", color="tab:red")
     ax.set_title(f"{run['env']} / {run['agent']}: option use over a test episode")
+    if switch:
+        ax.set_xlabel("")
+        ax3.plot(t, beta, color="tab:blue", lw=0.8)
+        ax3.set_ylim(0, 1)
+        ax3.set_ylabel("β of the option", color="tab:blue")
+        ax3.set_xlabel("step")
+        ax4 = ax3.twinx()
+        ax4.plot(t, gain, color="tab:green", lw=0.8)
+        ax4.axhline(0, color="gray", lw=0.5)
+        ax4.set_ylabel("switch gain", color="tab:green")
     fig.tight_layout()
     fig.savefig(path + ".png")
     plt.close(fig)

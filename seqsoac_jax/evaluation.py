@@ -66,3 +66,68 @@ def option_use(
         "partitioned_whole": np.asarray(jnp.all(in_order, axis=0)),
         "partitioned": np.asarray(jnp.all(in_order | ~counted, axis=0) & finite),
     }
+
+
+def switch_gains(execution: str, options, option_values, temperature: float = 1.0) -> np.ndarray:
+    """What terminating is worth over continuing at s', per step: Q(s', ω') − Q(s', ω) for the
+    chain (ω' its successor), V_Ω(s') − Q(s', ω) for option-critic (V_Ω under π_Ω's softmax),
+    0 for SAC; from options [...] and every option's value at s' [..., N]. β's update follows
+    it: per state the termination loss is least at β = σ(gain / κ_ω) (docs/learner.md)."""
+    q = np.asarray(option_values, np.float64)
+    options = np.asarray(options)
+    own = np.take_along_axis(q, options[..., None], axis=-1)[..., 0]
+    if execution == "options-chain":
+        nxt = (options + 1) % q.shape[-1]
+        return np.take_along_axis(q, nxt[..., None], axis=-1)[..., 0] - own
+    if execution == "option-critic":
+        z = q / temperature
+        p = np.exp(z - z.max(-1, keepdims=True))
+        p /= p.sum(-1, keepdims=True)
+        return (p * q).sum(-1) - own
+    return np.zeros_like(own)
+
+
+def switching(
+    task: SequentialTask,
+    option_names,
+    execution: str,
+    kappa,
+    options,
+    option_values,
+    beta,
+    next_stage_values,
+    temperature: float = 1.0,
+) -> dict:
+    """Why the options hand over where they do, per option and per progress at s' (the number
+    of leading gates open: for bring_ball 0 before the grasp, 1 while grasped): the share of
+    that option's steps, every option's mean value there, the mean switch gain, the mean β of
+    the option and the mean β = σ(gain / κ_ω) its termination loss points to. The chain's
+    option use is clean only where these gains are several κ wide; the lapping seen at small
+    scale is β at σ(gain / κ) ≈ 0.5 where the critics value the options alike
+    (experiments/RESULTS.md). Inputs [..., steps] of `Learner.evaluate`; {} for SAC."""
+    if execution == "sac":
+        return {}
+    options = np.asarray(options)
+    q = np.asarray(option_values, np.float64)
+    b = np.asarray(beta, np.float64)
+    prog = np.asarray(progress(task, jnp.asarray(next_stage_values)))
+    gain = switch_gains(execution, options, q, temperature)
+    kap = np.asarray(kappa, np.float64)[options]
+    # κ = 0 (option-critic): the loss is least at β = 1 where terminating gains, else at 0.
+    scale = np.where(kap > 0, kap, 1.0)
+    equilibrium = np.where(kap > 0, 1.0 / (1.0 + np.exp(-gain / scale)), gain > 0)
+    out = {}
+    for w, name in enumerate(option_names):
+        mine = options == w
+        rows = {}
+        for g in np.unique(prog[mine]):
+            sel = mine & (prog == g)
+            rows[f"progress_{int(g)}"] = {
+                "share": float(sel.sum() / mine.sum()),
+                "values": {n: float(q[sel][:, k].mean()) for k, n in enumerate(option_names)},
+                "switch_gain": float(gain[sel].mean()),
+                "beta": float(b[sel].mean()),
+                "beta_at_equilibrium": float(equilibrium[sel].mean()),
+            }
+        out[str(name)] = rows
+    return out

@@ -238,9 +238,14 @@ class Learner:
         sv = env_state.info["stage_values"] if stage_values is None else stage_values
         if self.spec.execution != "option-critic":
             return jnp.zeros((obs.shape[0], self.num_options))
+        return self.every_option_value(params, critics, obs, sv, key)
+
+    def every_option_value(self, params, critics, obs, stage_values, key):
+        """Q(s, k, ã) − α_k log π_k(ã|s) for every option k, ã ~ π_k: [B, N], the values that
+        Û (Algorithm 5 line 10) and π_Ω read, for any execution model."""
         keys = jax.random.split(key, self.num_options)
         ks = np.arange(self.num_options)
-        return self.option_values_at(params["actor"], critics, ks, obs, sv, keys).T
+        return self.option_values_at(params["actor"], critics, ks, obs, stage_values, keys).T
 
     def act(self, params, option, obs, stage_values, key, deterministic=False):
         """Algorithm 4 line 2 for a batch of envs, each under its own option: actions [E, A].
@@ -702,7 +707,9 @@ class Learner:
         Terminations stay Bernoulli samples of β (the entropy term of Eq. 3.8 keeps β away from
         0 and 1 wherever the option values agree, so a β > 0.5 threshold would freeze the chain
         there). Returns per-step `task_potential` (of s'), `option` and `stage_values` (of the state
-        it acted in), `reward` [T, E, ...], and the per-episode `max_potential`, `return` [E].
+        it acted in), `reward`, and at s' the current option's `beta`, every option's value
+        `option_values` [.., N] (from the target critics, as Û reads them) and
+        `next_stage_values`, all [T, E, ...]; and the per-episode `max_potential`, `return` [E].
         With `record`, also `data`: the env data of episode 0 after each step, [T, ...].
         """
         return self._evaluate(params, target_critic, key, num_episodes, deterministic, record)
@@ -748,9 +755,10 @@ class Learner:
             s2 = nxt.info["final_obs"]
             beta = self.termination_probs(params, option, s2)
             terminate = jax.random.uniform(k_term, beta.shape) < beta
-            values2 = self.all_option_values(
-                params, target_critic, None, k_val, s2, nxt.info["final_stage_values"]
-            )
+            sv2 = nxt.info["final_stage_values"]
+            # Every option's value at s', for option-critic's choice and for the switching
+            # diagnostics of every options agent (`seqsoac_jax.evaluation.switching`).
+            values2 = self.every_option_value(params, target_critic, s2, sv2, k_val)
             new_option = next_option(
                 self.spec,
                 option,
@@ -765,6 +773,9 @@ class Learner:
                 "option": option,
                 "stage_values": state.info["stage_values"],
                 "reward": r,
+                "beta": beta,
+                "option_values": values2,
+                "next_stage_values": sv2,
             }
             return new_option, out
 

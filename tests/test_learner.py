@@ -10,7 +10,7 @@ import pytest
 from envs.switches import Switches
 from seqsoac_jax import losses, replay
 from seqsoac_jax.config import AgentConfig, TrainConfig
-from seqsoac_jax.evaluation import option_groups, option_use, progress
+from seqsoac_jax.evaluation import option_groups, option_use, progress, switch_gains, switching
 from seqsoac_jax.networks import bernoulli_entropy
 from seqsoac_jax.options import AgentSpec, chain_next, next_option, option_policy
 from seqsoac_jax.train import Learner
@@ -359,6 +359,42 @@ def test_progress_and_groups(env):
     use = option_use(task, options, jnp.stack([sv] * 4, 1), phi)
     np.testing.assert_array_equal(use["partitioned"], [True, False, True, False])
     np.testing.assert_array_equal(use["partitioned_whole"], [False, False, False, True])
+
+
+def test_switch_gains_and_switching_by_progress(env):
+    """The switch gain is Q(s', ω') − Q(s', ω) for the chain (4 wraps to 0) and V_Ω − Q(s', ω)
+    under π_Ω's softmax for option-critic; `switching` groups it, β and every option's value by
+    option and progress at s', with β's equilibrium σ(gain / κ), or 1 / 0 by the gain's sign
+    at κ = 0."""
+    q = np.array([[[1.0, 3, 0, 0, 0]], [[5.0, 0, 0, 0, 2]], [[4.0, 0, 1, 0, 0]]])  # [T, E, N]
+    options = np.array([[0], [4], [0]])
+    np.testing.assert_allclose(switch_gains("options-chain", options, q), [[2.0], [3.0], [-4.0]])
+    probs = np.exp(q[0, 0]) / np.exp(q[0, 0]).sum()
+    np.testing.assert_allclose(
+        switch_gains("option-critic", options[:1], q[:1]), [[probs @ q[0, 0] - 1.0]]
+    )
+    np.testing.assert_array_equal(switch_gains("sac", options, q), 0.0)
+
+    task, names = env.task, env.task.names
+    sv = np.array(
+        [[[0.5, 0, 0, 0, 0]], [[1, 1, 0.5, 1, 0.9]], [[1, 1, 0, 0, 0]]]
+    )  # progress 0, 2, 1
+    beta = np.array([[0.2], [0.9], [0.6]])
+    kappa = np.full(5, 0.5)
+    out = switching(task, names, "options-chain", kappa, options, q, beta, sv)
+    first = out[names[0]]
+    assert set(first) == {"progress_0", "progress_1"} and out[names[1]] == {}
+    assert first["progress_0"]["share"] == first["progress_1"]["share"] == 0.5
+    assert first["progress_0"]["values"][names[1]] == 3.0
+    assert first["progress_0"]["switch_gain"] == 2.0 and first["progress_0"]["beta"] == 0.2
+    np.testing.assert_allclose(first["progress_0"]["beta_at_equilibrium"], 1 / (1 + np.exp(-4)))
+    np.testing.assert_allclose(first["progress_1"]["beta_at_equilibrium"], 1 / (1 + np.exp(8)))
+    last = out[names[4]]["progress_2"]
+    assert last["share"] == 1.0 and last["switch_gain"] == 3.0 and last["beta"] == 0.9
+    zero = switching(task, names, "option-critic", np.zeros(5), options, q, beta, sv)
+    assert zero[names[4]]["progress_2"]["beta_at_equilibrium"] == 1.0  # V_Ω > Q(s', ω): go
+    assert zero[names[0]]["progress_1"]["beta_at_equilibrium"] == 0.0  # V_Ω < Q(s', ω): stay
+    assert switching(task, names, "sac", kappa, options, q, beta, sv) == {}
 
 
 def test_auto_reset_stays_a_branch_under_vmap(env):

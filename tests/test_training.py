@@ -11,14 +11,16 @@ from envs.switches import Switches
 from experiments.common import Args, build
 from seqsoac_jax import checkpoint
 from seqsoac_jax.config import AgentConfig, TrainConfig, to_json
-from seqsoac_jax.evaluation import option_use
+from seqsoac_jax.evaluation import option_groups, option_use, progress
 from seqsoac_jax.presets import switches_fast
 from seqsoac_jax.train import Learner
 
 
 def test_options_chain_learns_switches_in_chain_order():
     """≥ 90% of the maximum composite potential (3) in evaluation, options on their own subtask
-    at ≥ 90% of the steps, on at least 2 of 3 seeds (vmapped in one program)."""
+    at ≥ 90% of the steps, on at least 2 of 3 seeds (vmapped in one program); on those seeds
+    the learnt terminations end an option once its subtask is done (mean β ≥ 0.8) and hold it
+    while it is on its subtask (≤ 0.3)."""
     learner = Learner(Switches(), switches_fast(), TrainConfig(num_envs=32, chunk_steps=100))
     ts = jax.jit(jax.vmap(learner.init))(jax.random.split(jax.random.PRNGKey(0), 3))
     chunk = jax.jit(jax.vmap(learner.chunk))
@@ -35,8 +37,17 @@ def test_options_chain_learns_switches_in_chain_order():
             for i in range(3)
         ]
     )
+    # How the chain hands over: β of the option in use at s' is high where its subtask group is
+    # done (behind the progress) and low while it is on its own group's subtask.
+    groups = option_groups(learner.env.task)[traj["option"]]
+    prog = np.asarray(progress(learner.env.task, traj["next_stage_values"]))
+    beta_done = np.array([traj["beta"][i][groups[i] < prog[i]].mean() for i in range(3)])
+    beta_on = np.array([traj["beta"][i][groups[i] == prog[i]].mean() for i in range(3)])
     print("eval max potential per seed", max_pot, "on-task share", on_task)
-    assert np.sum((max_pot >= 0.9 * 3.0) & (on_task >= 0.9)) >= 2
+    print("β where the option's subtask is done", beta_done, "while on it", beta_on)
+    good = (max_pot >= 0.9 * 3.0) & (on_task >= 0.9)
+    assert np.sum(good) >= 2
+    assert np.all((beta_done[good] >= 0.8) & (beta_on[good] <= 0.3))
 
 
 SMALL = AgentConfig(
