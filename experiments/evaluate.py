@@ -63,6 +63,25 @@ def write_video(
     return video.write(frames, os.path.join(run_dir, f"eval_episode{suffix}"), fps=25)
 
 
+def switching_table(switching: dict) -> str:
+    """`eval/switching` as text: one row per option in use and progress at s' (how many leading
+    gates are open), with every option's value there, the switch gain, β and σ(gain / κ)."""
+    names = list(switching)
+    head = ["option", "progress", "share"] + [f"Q {n}" for n in names]
+    head += ["gain", "beta", "sigma(gain/k)"]
+    rows = [head]
+    for option, by_progress in switching.items():
+        for progress, r in by_progress.items():
+            row = [option, progress.removeprefix("progress_"), f"{r['share']:.3f}"]
+            row += [f"{r['values'][n]:.2f}" for n in names]
+            row += [f"{r[k]:+.2f}" if k == "switch_gain" else f"{r[k]:.2f}" for k in
+                    ("switch_gain", "beta", "beta_at_equilibrium")]  # fmt: skip
+            rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return "why the options hand over (values at s', from the target critics):\n" + "\n".join(lines)
+
+
 def main(argv=None):
     from experiments.common import evaluate_run, save_evaluation, use_compile_cache
     from seqsoac_jax.train import Learner
@@ -124,7 +143,10 @@ def main(argv=None):
     summary["checkpoint_chunk"] = chunk
     summary["eval/physics"] = physics
     save_evaluation(a.run, summary, traj, learner.spec.names, suffix)
-    print(json.dumps({k: v for k, v in summary.items() if "per_seed" not in k}, indent=2))
+    brief = {k: v for k, v in summary.items() if "per_seed" not in k and k != "eval/switching"}
+    print(json.dumps(brief, indent=2))
+    if summary["eval/switching"]:
+        print(switching_table(summary["eval/switching"]))
 
     if a.video:
         path = write_video(a.run, run["env"], learner, params, target_critic, a.seed, suffix)

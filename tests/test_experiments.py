@@ -71,6 +71,14 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     summary = evaluate.main([run, "--video", "--episodes", "2"])
     assert 0.0 <= summary["eval/partition_score"] <= 1.0
     assert any(f.startswith("eval_episode.") for f in os.listdir(run))
+    switching = summary["eval/switching"]  # per option in use: its steps by progress at s'
+    used = {name for name, rows in switching.items() if rows}
+    assert used and set(switching) == set(
+        json.load(open(os.path.join(run, "eval.json")))["eval/switching"]
+    )
+    for name in used:
+        assert abs(sum(r["share"] for r in switching[name].values()) - 1.0) < 1e-6
+        assert all(0.0 <= r["beta"] <= 1.0 for r in switching[name].values())
 
     out = plot.main([run, "--out", str(tmp_path / "figs")])
     figs = set(os.listdir(out))
@@ -81,6 +89,8 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
         "episode_return.png",
         "option_use_options-chain.png",
     } <= figs
+    with open(os.path.join(out, "option_use_options-chain.csv")) as f:
+        assert next(f).strip().endswith("task_potential,beta,switch_gain")
 
     text = report.main([run, "--out", str(tmp_path / "RESULTS.md")])
     assert "| switches | options-chain | 2 | 320 |" in text
