@@ -28,7 +28,9 @@ from envs.door.model import (
     set_door_pose,
     set_door_pose_mujoco,
 )
+from envs.door.scripted import held_grip_angles
 from envs.door.scripted import run as run_opener
+from envs.door.task import GRASP_CLOSED_BELOW, THESIS_GRASP_CLOSED_BELOW
 from envs.small_linalg import spd_inverse
 from envs.wrappers import BatchedEnv
 
@@ -292,6 +294,17 @@ def test_scripted_opener_opens_the_door(cpu, opened):
     assert values[:, 1].max() == 1.0  # g_grasp fires
     assert values[1:, 1][np.array(phases) == "approach"].max() == 0.0
     assert values[:, 2].max() > 90.0  # the door swung open
+
+
+def test_grasp_gate_holds_while_the_fingers_hold_the_bar(cpu):
+    """While the opener pulls with the handle bar between the fingers, the fingers rest on the
+    bar at about 0.6-0.8 rad: g_grasp's "closed below" threshold holds on >= 95 % of those steps,
+    where the thesis's 0.55 drops the gate on most of them and charges the option in use Φ_pull
+    for a grasp it still has (envs/door/task.py)."""
+    angles = held_grip_angles(cpu, [(DOOR_POS, DOOR_QUAT)])
+    assert len(angles) >= 10
+    assert np.mean(angles < GRASP_CLOSED_BELOW) >= 0.95
+    assert np.mean(angles < THESIS_GRASP_CLOSED_BELOW) < 0.5
 
 
 # --- the MJX env ---------------------------------------------------------------------------------

@@ -146,3 +146,55 @@ def opener_table(
         phi, grasp, contacts = np.array(best).T
         print(f"{name:<20} {f'{np.sum(phi > 100)}/{n}':>22} {f'{np.sum(grasp == 1)}/{n}':>8} "
               f"{phi.mean():>16.1f} {int(contacts.max()):>14}", flush=True)  # fmt: skip
+
+
+def held_grip_angles(cpu, poses, steps: int = 150) -> np.ndarray:
+    """The mean proximal finger joint at each step of the opener's pull phase in which the handle
+    bar lies between the fingers (some point of its centre line in the hull of the finger
+    points, g_grasp's geometric half), over the door `poses` [(pos, quat)]: the angles at which
+    the fingers hold the bar, from which g_grasp's "closed below" threshold is chosen
+    (envs/door/task.py)."""
+    from envs.door.hull import in_hull
+
+    angles = []
+    for pos, quat in poses:
+        cpu.reset(pos, quat)
+        opener = ScriptedOpener(cpu)
+        for _ in range(steps):
+            cpu.step(opener())
+            s = cpu.task_state()
+            if opener.phase == "pull" and bool(
+                in_hull(s["finger_points"], s["handle_points"]).any()
+            ):
+                angles.append(float(np.mean(s["finger_joints"])))
+    return np.array(angles)
+
+
+def main(argv=None):
+    """`python -m envs.door.scripted --poses 16`: how often each "closed below" threshold of
+    g_grasp holds while the scripted opener pulls the door with the bar between its fingers."""
+    import argparse
+
+    import jax
+
+    from envs.door.cpu import CpuDoor
+    from envs.door.reset import ResetConfig, sample_door_pose
+
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("--poses", type=int, default=16)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--model-dir", default=None)
+    p.add_argument("--thresholds", type=float, nargs="+", default=[0.55, 0.7, 0.8, 0.9])
+    a = p.parse_args(argv)
+    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.poses)
+    poses = [tuple(np.asarray(x) for x in sample_door_pose(ResetConfig(), k)) for k in keys]
+    angles = held_grip_angles(CpuDoor(model_dir=a.model_dir), poses)
+    print(f"{len(angles)} pull steps with the bar between the fingers, {a.poses} door poses;")
+    median, p95, top = np.median(angles), np.percentile(angles, 95), angles.max()
+    print(f"mean proximal finger joint: median {median:.3f}, 95th pct {p95:.3f}, max {top:.3f}")
+    for t in a.thresholds:
+        print(f"  closed below {t:.2f} rad: g_grasp holds on {np.mean(angles < t):6.1%} of them")
+
+
+if __name__ == "__main__":
+    main()

@@ -6,8 +6,9 @@
   rather than at the middle of its length.
 - g_grasp: some test point on the handle's centre line lies in the convex hull of the finger
   points (`hull.in_hull`), and the mean of the three proximal (actuated) finger joints is below
-  0.55 rad. Sign convention (checked on the model): a finger joint at 0 is closed, 1.51 open
-  (the fingertips meet near the grip site as q -> 0); grip action +1 drives q toward 0.
+  `GRASP_CLOSED_BELOW` = 0.8 rad (the thesis: 0.55; see there why). Sign convention (checked on
+  the model): a finger joint at 0 is closed, 1.51 open (the fingertips meet near the grip site
+  as q -> 0); grip action +1 drives q toward 0.
 - Φ_pull = tolerance_potential(θ_max - θ, 0.8, 100) with θ the hinge angle and θ_max = 0.4 rad,
   the hinge's range limit in robosuite's door.xml.
 - Count features (Section 4.2.1): [eef-handle distance, mean proximal finger joint], binned
@@ -35,7 +36,14 @@ SCALE = 0.8
 REACH_MULTIPLIER = 25.0
 PULL_MULTIPLIER = 100.0
 THETA_MAX = 0.4  # rad, the hinge range limit
-GRASP_CLOSED_BELOW = 0.55  # rad, mean proximal finger joint
+# rad, mean proximal finger joint. The thesis states 0.55, but this model's fingers, closed on
+# the handle bar, stop at about 0.6-0.8: while the scripted opener pulls the door with the bar
+# between them (`python -m envs.door.scripted`), 0.55 holds on 25-27 % of those steps and 0.8 on
+# 97.5-100 % (two sets of door poses, 2026-12-18). A gate that drops while the bar is held
+# charges the option in use Φ_pull (Def. 7) for a grasp it still has, so the default is 0.8;
+# `Door(grasp_closed_below=THESIS_GRASP_CLOSED_BELOW)` is the thesis's literal value.
+GRASP_CLOSED_BELOW = 0.8
+THESIS_GRASP_CLOSED_BELOW = 0.55
 COUNT_XI = 10.0
 GRASP_OPTION = 1
 COUNT_BINS = FeatureBins(
