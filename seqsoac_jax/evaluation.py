@@ -104,7 +104,8 @@ def switching(
     the option and the mean β = σ(gain / κ_ω) its termination loss points to. The chain's
     option use is clean only where these gains are several κ wide; the lapping seen at small
     scale is β at σ(gain / κ) ≈ 0.5 where the critics value the options alike
-    (experiments/RESULTS.md). Inputs [..., steps] of `Learner.evaluate`; {} for SAC."""
+    (experiments/RESULTS.md). Inputs: `Learner.evaluate`'s trajectories, any leading shape;
+    {} for SAC."""
     if execution == "sac":
         return {}
     options = np.asarray(options)
