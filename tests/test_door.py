@@ -307,6 +307,15 @@ def test_grasp_gate_holds_while_the_fingers_hold_the_bar(cpu):
     assert np.mean(angles < THESIS_GRASP_CLOSED_BELOW) < 0.5
 
 
+def test_robosuite_finger_meshes_close_past_the_thesis_threshold():
+    """Why the threshold differs from the thesis's: with the finger links colliding as
+    robosuite's meshes, the fingers close on the bar below 0.55 rad on most held steps. The
+    fitted capsules of this model are fatter and stop them higher."""
+    angles = held_grip_angles(CpuDoor(mesh_fingers=True), [(DOOR_POS, DOOR_QUAT)])
+    assert len(angles) >= 10
+    assert np.mean(angles < THESIS_GRASP_CLOSED_BELOW) >= 0.7
+
+
 # --- the MJX env ---------------------------------------------------------------------------------
 # One mjx.Model serves the whole batch (the door pose is in mjx.Data), so BatchedEnv(2)'s jit
 # reset + step compile in about 2.5 min on the 2-core CPU (docs/door.md); DOOR_MJX_TESTS=0 skips.

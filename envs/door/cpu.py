@@ -31,8 +31,12 @@ from envs.solver_options import matmul_precision
 
 
 class CpuDoor:
-    def __init__(self, env=None, physics: str = "fast", model_dir=None, latch: bool = False):
-        """From a `Door` env (its model and settings) or from the same arguments."""
+    def __init__(
+        self, env=None, physics: str = "fast", model_dir=None, latch: bool = False,
+        mesh_fingers: bool = False,
+    ):  # fmt: skip
+        """From a `Door` env (its model and settings) or from the same arguments; with
+        `mesh_fingers`, the finger links collide as robosuite's meshes (`model.compose`)."""
         if env is not None:
             physics, model_dir, latch = env.config.physics, env.config.model_dir, env.config.latch
             self.task, self.osc_cfg = env.task, env.osc
@@ -41,7 +45,7 @@ class CpuDoor:
             from envs.door import task as task_lib
 
             self.task, self.osc_cfg, self.grip_speed = task_lib.make_task(), osc.OscConfig(), 0.005
-        self.m = load_model(physics, model_dir, latch)
+        self.m = load_model(physics, model_dir, latch, mesh_fingers)
         self.d = mujoco.MjData(self.m)
         self.ix = ModelIndex.from_model(self.m)
         self.geometry = GraspGeometry(self.m, self.ix)

@@ -259,8 +259,12 @@ def _arena(assets: str) -> mujoco.MjSpec:
     return spec
 
 
-def compose(latch: bool = False, assets: str | None = None) -> mujoco.MjSpec:
-    """The Door scene from robosuite's asset files (see the module docstring)."""
+def compose(
+    latch: bool = False, assets: str | None = None, mesh_fingers: bool = False
+) -> mujoco.MjSpec:
+    """The Door scene from robosuite's asset files (see the module docstring). `mesh_fingers`
+    keeps the six finger links' collision meshes instead of their fitted capsules: robosuite's
+    own finger shapes, for CPU MuJoCo comparisons only (docs/door.md, "Task")."""
     assets = assets or robosuite_assets()
     spec = _arena(assets)
     spec.modelname = "door_jaco"
@@ -277,8 +281,13 @@ def compose(latch: bool = False, assets: str | None = None) -> mujoco.MjSpec:
     spec.worldbody.add_body(name=f"{DOOR}pose", mocap=True, pos=[0, 0, DOOR_Z])
     root = spec.worldbody.add_body(name=f"{DOOR}root", pos=[0, 0, DOOR_Z])  # static: posed_model
     spec.attach(_door(assets, latch), prefix=DOOR, frame=root.add_frame())
-    _fit_capsules(spec)
+    _fit_capsules(spec, keep=is_finger_link_mesh if mesh_fingers else None)
     return spec
+
+
+def is_finger_link_mesh(name: str) -> bool:
+    """The finger links' collision meshes (proximal and distal, of thumb, index and pinky)."""
+    return "gripper0_" in name and ("_proximal_" in name or "_distal_" in name)
 
 
 _AXIS_QUAT = {  # rotates the capsule's z axis onto body axis x, y or z
@@ -288,13 +297,16 @@ _AXIS_QUAT = {  # rotates the capsule's z axis onto body axis x, y or z
 }
 
 
-def _fit_capsules(spec: mujoco.MjSpec) -> None:
+def _fit_capsules(spec: mujoco.MjSpec, keep=None) -> None:
     """Every colliding mesh becomes the capsule of its axis-aligned bounding box in the body
     frame (axis = the box's longest side, radius = the larger other half-side), written as
-    explicit size/pos/quat so that no collision needs a mesh."""
+    explicit size/pos/quat so that no collision needs a mesh; but those whose name `keep`
+    accepts."""
     model = spec.compile()
     for geom in list(spec.geoms):
         if geom.type != mujoco.mjtGeom.mjGEOM_MESH or geom.contype == geom.conaffinity == 0:
+            continue
+        if keep is not None and keep(geom.name):
             continue
         gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom.name)
         mid = model.geom_dataid[gid]
@@ -327,9 +339,16 @@ def compile_with(spec: mujoco.MjSpec, cfg: DoorPhysics) -> mujoco.MjModel:
     return set_options(model, cfg.timestep, cfg.iterations, cfg.ls_iterations, cfg.cone)
 
 
-def load_model(physics: str = "fast", model_dir: str | None = None, latch: bool = False):
-    """The compiled scene: from an exported folder if `model_dir`, else composed from robosuite."""
+def load_model(
+    physics: str = "fast", model_dir: str | None = None, latch: bool = False, mesh_fingers=False
+):
+    """The compiled scene: from an exported folder if `model_dir`, else composed from robosuite
+    (`mesh_fingers`: see `compose`)."""
     cfg = physics_config(physics)
+    if mesh_fingers and model_dir is not None:
+        raise ValueError("mesh_fingers composes from robosuite's assets: pass model_dir=None")
+    if mesh_fingers:
+        return compile_with(compose(latch, mesh_fingers=True), cfg)
     if model_dir is not None:
         path = os.path.join(model_dir, _file_name(latch))
         if not os.path.exists(path):

@@ -185,10 +185,17 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--model-dir", default=None)
     p.add_argument("--thresholds", type=float, nargs="+", default=[0.55, 0.7, 0.8, 0.9])
+    p.add_argument(
+        "--mesh-fingers",
+        action="store_true",
+        help="the finger links collide as robosuite's meshes, not the fitted capsules "
+        "(composed from robosuite's assets, so no --model-dir)",
+    )
     a = p.parse_args(argv)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.poses)
     poses = [tuple(np.asarray(x) for x in sample_door_pose(ResetConfig(), k)) for k in keys]
-    angles = held_grip_angles(CpuDoor(model_dir=a.model_dir), poses)
+    cpu = CpuDoor(model_dir=None if a.mesh_fingers else a.model_dir, mesh_fingers=a.mesh_fingers)
+    angles = held_grip_angles(cpu, poses)
     print(f"{len(angles)} pull steps with the bar between the fingers, {a.poses} door poses;")
     median, p95, top = np.median(angles), np.percentile(angles, 95), angles.max()
     print(f"mean proximal finger joint: median {median:.3f}, 95th pct {p95:.3f}, max {top:.3f}")
