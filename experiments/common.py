@@ -367,7 +367,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     summary, traj = evaluate_run(learner, params, target_critic, cfg.eval_episodes, key)
     if primary:
         save_evaluation(run_dir, summary, traj, learner.spec.names)
-        print("evaluation:", json.dumps(_brief(summary)))
+        print("evaluation:", json.dumps(brief_summary(summary)))
     if args.check_physics is not None and args.check_physics != args.physics:
         other_env = envs.make_simulated(env_name, args.check_physics, args.models)
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
@@ -376,7 +376,10 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         summary["eval/physics"] = args.check_physics
         if primary:
             save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
-            print(f"evaluation under {args.check_physics!r} physics:", json.dumps(_brief(summary)))
+            print(
+                f"evaluation under {args.check_physics!r} physics:",
+                json.dumps(brief_summary(summary)),
+            )
     if args.plot and primary:
         from experiments.plot import main as plot_main
 
@@ -519,7 +522,7 @@ def save_evaluation(
     )
 
 
-def _brief(summary: dict) -> dict:
+def brief_summary(summary: dict) -> dict:
     """The evaluation summary's headline figures, for the console (eval.json has them all)."""
     return {k: v for k, v in summary.items() if "per_seed" not in k and k != "eval/switching"}
 
@@ -546,23 +549,25 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
             return None
         return float(np.mean([u[key].mean() for u in per_seed_use]))
 
-    switch = switching(
-        learner.env.task,
-        learner.spec.names,
+    gains = switch_gains(
         learner.spec.execution,
-        np.asarray(learner.kappa),
         traj["option"],
         traj["option_values"],
-        traj["beta"],
-        traj["next_stage_values"],
         learner.agent.option_temperature,
     )
-    traj["switch_gain"] = switch_gains(
-        learner.spec.execution,
-        traj["option"],
-        traj["option_values"],
-        learner.agent.option_temperature,
-    ).astype(np.float32)
+    traj["switch_gain"] = gains.astype(np.float32)
+    switch = {}  # SAC: one option, nothing hands over
+    if learner.spec.execution != "sac":
+        switch = switching(
+            learner.env.task,
+            learner.spec.names,
+            np.asarray(learner.kappa),
+            traj["option"],
+            traj["option_values"],
+            gains,
+            traj["beta"],
+            traj["next_stage_values"],
+        )
     max_pot = traj["max_potential"].mean(1)
     return {
         "eval/max_task_potential": float(max_pot.mean()),

@@ -83,7 +83,7 @@ def switching_table(switching: dict) -> str:
 
 
 def main(argv=None):
-    from experiments.common import evaluate_run, save_evaluation, use_compile_cache
+    from experiments.common import brief_summary, evaluate_run, save_evaluation, use_compile_cache
     from seqsoac_jax.train import Learner
 
     p = argparse.ArgumentParser(description="Evaluate a run's latest checkpoint.")
@@ -143,8 +143,7 @@ def main(argv=None):
     summary["checkpoint_chunk"] = chunk
     summary["eval/physics"] = physics
     save_evaluation(a.run, summary, traj, learner.spec.names, suffix)
-    brief = {k: v for k, v in summary.items() if "per_seed" not in k and k != "eval/switching"}
-    print(json.dumps(brief, indent=2))
+    print(json.dumps(brief_summary(summary), indent=2))
     if summary["eval/switching"]:
         print(switching_table(summary["eval/switching"]))
 

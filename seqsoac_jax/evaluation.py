@@ -22,6 +22,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from seqsoac_jax.options import chain_next, option_policy
 from seqsoac_jax.tasks import SequentialTask
 
 MAX_TOLERANCE = 1e-3  # "at the maximum": within 0.1 % of it
@@ -77,26 +78,23 @@ def switch_gains(execution: str, options, option_values, temperature: float = 1.
     options = np.asarray(options)
     own = np.take_along_axis(q, options[..., None], axis=-1)[..., 0]
     if execution == "options-chain":
-        nxt = (options + 1) % q.shape[-1]
+        nxt = chain_next(options, q.shape[-1])
         return np.take_along_axis(q, nxt[..., None], axis=-1)[..., 0] - own
     if execution == "option-critic":
-        z = q / temperature
-        p = np.exp(z - z.max(-1, keepdims=True))
-        p /= p.sum(-1, keepdims=True)
-        return (p * q).sum(-1) - own
+        probs = np.asarray(option_policy(jnp.asarray(q), temperature), np.float64)
+        return (probs * q).sum(-1) - own
     return np.zeros_like(own)
 
 
 def switching(
     task: SequentialTask,
     option_names,
-    execution: str,
     kappa,
     options,
     option_values,
+    gains,
     beta,
     next_stage_values,
-    temperature: float = 1.0,
 ) -> dict:
     """Why the options hand over where they do, per option and per progress at s' (the number
     of leading gates open: for bring_ball 0 before the grasp, 1 while grasped): the share of
@@ -104,15 +102,13 @@ def switching(
     the option and the mean β = σ(gain / κ_ω) its termination loss points to. The chain's
     option use is clean only where these gains are several κ wide; the lapping seen at small
     scale is β at σ(gain / κ) ≈ 0.5 where the critics value the options alike
-    (experiments/RESULTS.md). Inputs: `Learner.evaluate`'s trajectories, any leading shape;
-    {} for SAC."""
-    if execution == "sac":
-        return {}
+    (experiments/RESULTS.md). Inputs: `Learner.evaluate`'s trajectories, any leading shape,
+    and their `switch_gains`."""
     options = np.asarray(options)
     q = np.asarray(option_values, np.float64)
     b = np.asarray(beta, np.float64)
+    gain = np.asarray(gains, np.float64)
     prog = np.asarray(progress(task, jnp.asarray(next_stage_values)))
-    gain = switch_gains(execution, options, q, temperature)
     kap = np.asarray(kappa, np.float64)[options]
     # κ = 0 (option-critic): the loss is least at β = 1 where terminating gains, else at 0.
     scale = np.where(kap > 0, kap, 1.0)

@@ -259,6 +259,8 @@ def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
     text = (out / "RESULTS.md").read_text()
     assert "| switches | options-chain | 1 | 80 |" in text and "| switches | sac | 1 | 80 |" in text
     assert "option-critic" not in text.split("| claim")[0]  # the stale run is not reported
+    (sac_run,) = out.glob("switches__sac__0__2*")
+    assert json.loads((sac_run / "eval.json").read_text())["eval/switching"] == {}  # no hand-over
     videos = [f for r in out.glob("switches__*__0__2*") for f in os.listdir(r) if "episode" in f]
     assert len(videos) == 2 and all(f.startswith("eval_episode.") for f in videos)
 

@@ -381,7 +381,8 @@ def test_switch_gains_and_switching_by_progress(env):
     )  # progress 0, 2, 1
     beta = np.array([[0.2], [0.9], [0.6]])
     kappa = np.full(5, 0.5)
-    out = switching(task, names, "options-chain", kappa, options, q, beta, sv)
+    chain = switch_gains("options-chain", options, q)
+    out = switching(task, names, kappa, options, q, chain, beta, sv)
     first = out[names[0]]
     assert set(first) == {"progress_0", "progress_1"} and out[names[1]] == {}
     assert first["progress_0"]["share"] == first["progress_1"]["share"] == 0.5
@@ -391,10 +392,10 @@ def test_switch_gains_and_switching_by_progress(env):
     np.testing.assert_allclose(first["progress_1"]["beta_at_equilibrium"], 1 / (1 + np.exp(8)))
     last = out[names[4]]["progress_2"]
     assert last["share"] == 1.0 and last["switch_gain"] == 3.0 and last["beta"] == 0.9
-    zero = switching(task, names, "option-critic", np.zeros(5), options, q, beta, sv)
+    critic = switch_gains("option-critic", options, q)
+    zero = switching(task, names, np.zeros(5), options, q, critic, beta, sv)
     assert zero[names[4]]["progress_2"]["beta_at_equilibrium"] == 1.0  # V_Ω > Q(s', ω): go
     assert zero[names[0]]["progress_1"]["beta_at_equilibrium"] == 0.0  # V_Ω < Q(s', ω): stay
-    assert switching(task, names, "sac", kappa, options, q, beta, sv) == {}
 
 
 def test_auto_reset_stays_a_branch_under_vmap(env):

@@ -340,22 +340,23 @@ def compile_with(spec: mujoco.MjSpec, cfg: DoorPhysics) -> mujoco.MjModel:
 
 
 def load_model(
-    physics: str = "fast", model_dir: str | None = None, latch: bool = False, mesh_fingers=False
+    physics: str = "fast",
+    model_dir: str | None = None,
+    latch: bool = False,
+    mesh_fingers: bool = False,
 ):
     """The compiled scene: from an exported folder if `model_dir`, else composed from robosuite
     (`mesh_fingers`: see `compose`)."""
     cfg = physics_config(physics)
-    if mesh_fingers and model_dir is not None:
-        raise ValueError("mesh_fingers composes from robosuite's assets: pass model_dir=None")
-    if mesh_fingers:
-        return compile_with(compose(latch, mesh_fingers=True), cfg)
     if model_dir is not None:
+        if mesh_fingers:
+            raise ValueError("mesh_fingers composes from robosuite's assets: pass model_dir=None")
         path = os.path.join(model_dir, _file_name(latch))
         if not os.path.exists(path):
             raise FileNotFoundError(f"{path} not found; export it with python -m envs.door.model")
         spec = mujoco.MjSpec.from_file(path)
     else:
-        spec = compose(latch)
+        spec = compose(latch, mesh_fingers=mesh_fingers)
     return compile_with(spec, cfg)
 
 

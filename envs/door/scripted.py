@@ -154,7 +154,7 @@ def held_grip_angles(cpu, poses, steps: int = 150) -> np.ndarray:
     points, g_grasp's geometric half), over the door `poses` [(pos, quat)]: the angles at which
     the fingers hold the bar, from which g_grasp's "closed below" threshold is chosen
     (envs/door/task.py)."""
-    from envs.door.hull import in_hull
+    from envs.door.task import bar_between_fingers
 
     angles = []
     for pos, quat in poses:
@@ -163,9 +163,7 @@ def held_grip_angles(cpu, poses, steps: int = 150) -> np.ndarray:
         for _ in range(steps):
             cpu.step(opener())
             s = cpu.task_state()
-            if opener.phase == "pull" and bool(
-                in_hull(s["finger_points"], s["handle_points"]).any()
-            ):
+            if opener.phase == "pull" and bool(bar_between_fingers(s)):
                 angles.append(float(np.mean(s["finger_joints"])))
     return np.array(angles)
 

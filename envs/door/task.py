@@ -61,9 +61,13 @@ def reach_potential(s) -> jax.Array:
     return tolerance_potential(handle_distance(s), SCALE, REACH_MULTIPLIER)
 
 
+def bar_between_fingers(s) -> jax.Array:
+    """g_grasp's geometric half: some point of the handle's centre line in the finger hull."""
+    return jnp.any(in_hull(s["finger_points"], s["handle_points"]))
+
+
 def grasped(s, closed_below: float = GRASP_CLOSED_BELOW) -> jax.Array:
-    inside = jnp.any(in_hull(s["finger_points"], s["handle_points"]))
-    return inside & (jnp.mean(s["finger_joints"]) < closed_below)
+    return bar_between_fingers(s) & (jnp.mean(s["finger_joints"]) < closed_below)
 
 
 def make_pull_potential(theta_max: float = THETA_MAX):
