@@ -53,7 +53,7 @@ def cpu():
 def test_collision_geometry_is_primitive_and_filtered():
     m = load_model()
     colliding = (m.geom_contype > 0) | (m.geom_conaffinity > 0)
-    assert colliding.sum() == 15
+    assert colliding.sum() == 18  # palm, 3 + 3 × 2 finger capsules, arm 5, door 3
     assert not np.any(m.geom_type[colliding] == mujoco.mjtGeom.mjGEOM_MESH)
     assert not np.any(m.geom_type[colliding] == mujoco.mjtGeom.mjGEOM_CYLINDER)
     assert m.opt.density == 0 and m.opt.viscosity == 0 and m.opt.timestep == 0.005
@@ -297,23 +297,24 @@ def test_scripted_opener_opens_the_door(cpu, opened):
 
 
 def test_grasp_gate_holds_while_the_fingers_hold_the_bar(cpu):
-    """While the opener pulls with the handle bar between the fingers, the fingers rest on the
-    bar at about 0.6-0.8 rad: g_grasp's "closed below" threshold holds on >= 95 % of those steps,
-    where the thesis's 0.55 drops the gate on most of them and charges the option in use Φ_pull
-    for a grasp it still has (envs/door/task.py)."""
+    """While the opener pulls with the handle bar between the fingers, g_grasp's "closed below"
+    threshold holds on >= 95 % of those steps: a gate that dropped there would charge the option
+    in use Φ_pull for a grasp it still has (envs/door/task.py)."""
     angles = held_grip_angles(cpu, [(DOOR_POS, DOOR_QUAT)])
     assert len(angles) >= 10
     assert np.mean(angles < GRASP_CLOSED_BELOW) >= 0.95
-    assert np.mean(angles < THESIS_GRASP_CLOSED_BELOW) < 0.5
 
 
-def test_robosuite_finger_meshes_close_past_the_thesis_threshold():
-    """Why the threshold differs from the thesis's: with the finger links colliding as
-    robosuite's meshes, the fingers close on the bar below 0.55 rad on most held steps. The
-    fitted capsules of this model are fatter and stop them higher."""
-    angles = held_grip_angles(CpuDoor(mesh_fingers=True), [(DOOR_POS, DOOR_QUAT)])
-    assert len(angles) >= 10
-    assert np.mean(angles < THESIS_GRASP_CLOSED_BELOW) >= 0.7
+def test_finger_capsules_close_on_the_bar_as_robosuites_meshes_do(cpu):
+    """The finger links' capsule chains (model._fit_finger_profiles) stop the fingers on the bar
+    within 0.08 rad of where robosuite's own finger meshes stop them (median over the held
+    steps; here the bounding-box capsules of each link stopped them 0.19 higher). With the
+    meshes, the thesis's 0.55 holds on most held steps."""
+    fitted = held_grip_angles(cpu, [(DOOR_POS, DOOR_QUAT)])
+    meshes = held_grip_angles(CpuDoor(mesh_fingers=True), [(DOOR_POS, DOOR_QUAT)])
+    assert len(meshes) >= 10
+    assert abs(np.median(fitted) - np.median(meshes)) < 0.08
+    assert np.mean(meshes < THESIS_GRASP_CLOSED_BELOW) >= 0.7
 
 
 # --- the MJX env ---------------------------------------------------------------------------------

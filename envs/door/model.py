@@ -8,10 +8,11 @@ placement constants are those of robosuite's composed `Door` env (TableArena of 
 
 Changes for MJX (each one is listed in docs/door.md):
 - collision geometry is primitive only: each colliding mesh becomes the capsule of its bounding
-  box in the body frame (`_fit_capsules`; MuJoCo's own mesh fitting misplaced the hand's);
-  meshes stay for rendering only (contype = conaffinity = 0, group 1);
+  box in the body frame (`_fit_capsules`; MuJoCo's own mesh fitting misplaced the hand's), but
+  the finger links, which become chains of capsules fitted to their profile in the flexion plane
+  (`_fit_finger_profiles`); meshes stay for rendering only (contype = conaffinity = 0, group 1);
   cylinders become capsules; the finger tip/pad boxes are dropped (the
-  fitted distal capsule covers them and takes the tip's friction);
+  fitted distal capsules cover them and take the tip's friction);
 - contacts are restricted by contype/conaffinity bits to the pairs that matter: hand and fingers
   with handle and door panel, arm links 2-6 with the panel, and (latch only) the latch with the
   door frame. Nothing else collides (table, floor, base, shoulder, finger-finger);
@@ -281,7 +282,9 @@ def compose(
     spec.worldbody.add_body(name=f"{DOOR}pose", mocap=True, pos=[0, 0, DOOR_Z])
     root = spec.worldbody.add_body(name=f"{DOOR}root", pos=[0, 0, DOOR_Z])  # static: posed_model
     spec.attach(_door(assets, latch), prefix=DOOR, frame=root.add_frame())
-    _fit_capsules(spec, keep=is_finger_link_mesh if mesh_fingers else None)
+    _fit_capsules(spec, keep=is_finger_link_mesh)
+    if not mesh_fingers:
+        _fit_finger_profiles(spec)
     return spec
 
 
@@ -328,6 +331,62 @@ def _fit_capsules(spec: mujoco.MjSpec, keep=None) -> None:
         )  # fmt: skip
         spec.delete(geom)
         body_spec.add_geom(**fitted)
+
+
+FINGER_SEGMENTS = {"proximal": 1, "distal": 2}  # capsules per finger link (_fit_finger_profiles)
+
+
+def _fit_finger_profiles(spec: mujoco.MjSpec, segments: dict[str, int] = FINGER_SEGMENTS) -> None:
+    """Each finger link's collision mesh becomes a chain of capsules fitted to its profile in
+    the flexion plane, the plane its joint turns it in (body y-z; the joint axis is body x).
+
+    The link is cut into `segments[kind]` equal slices along its length (body z); each slice's
+    capsule runs along z through the middle of the slice's y extent, with half that extent as
+    radius, and the chain's end caps end at the mesh's ends. What stops a closing finger on the
+    handle bar is the link's thickness in this plane: a capsule of the link's bounding box is
+    as fat as the link is wide (x) and as its thickest slice (y), and the distal link tapers
+    from 20 mm to 9 mm towards the tip. The links' width along the joint axis is dropped: it
+    lies along the bar in a grasp. The chain's tip capsule keeps the link geom's name, so its
+    far end is the fingertip of the grasp gate (observation.GraspGeometry). docs/door.md,
+    "Task", gives what each fit closes to on the bar."""
+    model = spec.compile()
+    for geom in list(spec.geoms):
+        if geom.type != mujoco.mjtGeom.mjGEOM_MESH or not is_finger_link_mesh(geom.name):
+            continue
+        if geom.contype == geom.conaffinity == 0:  # a visual
+            continue
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom.name)
+        body = model.geom_bodyid[gid]
+        axis = model.jnt_axis[model.body_jntadr[body]]
+        if model.body_jntnum[body] != 1 or abs(abs(axis[0]) - 1.0) > 1e-6:
+            raise ValueError(f"{geom.name}: expected one finger joint about body x, got {axis}")
+        mid = model.geom_dataid[gid]
+        start = model.mesh_vertadr[mid]
+        verts = model.mesh_vert[start : start + model.mesh_vertnum[mid]]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, model.geom_quat[gid])
+        points = verts @ rot.reshape(3, 3).T + model.geom_pos[gid]
+        n = segments["distal" if "_distal_" in geom.name else "proximal"]
+        cuts = np.linspace(points[:, 2].min(), points[:, 2].max(), n + 1)
+        parent, name = geom.parent, geom.name
+        common = dict(
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE, quat=[1.0, 0.0, 0.0, 0.0], friction=geom.friction,
+            solref=geom.solref, contype=geom.contype, conaffinity=geom.conaffinity,
+            group=geom.group, rgba=geom.rgba,
+        )  # fmt: skip
+        spec.delete(geom)
+        for i in range(n):
+            inside = (points[:, 2] >= cuts[i]) & (points[:, 2] <= cuts[i + 1])
+            lo, hi = points[inside, 1].min(), points[inside, 1].max()
+            radius = (hi - lo) / 2
+            start_z = max(cuts[i], cuts[0] + radius)  # the chain's caps end at the mesh's ends
+            end_z = min(cuts[i + 1], cuts[-1] - radius)
+            parent.add_geom(
+                name=name if i == n - 1 else f"{name}_{i}",
+                size=[radius, max((end_z - start_z) / 2, 1e-3), 0.0],
+                pos=[0.0, (hi + lo) / 2, (start_z + end_z) / 2],
+                **common,
+            )
 
 
 def compile_with(spec: mujoco.MjSpec, cfg: DoorPhysics) -> mujoco.MjModel:

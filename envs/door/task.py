@@ -39,11 +39,11 @@ THETA_MAX = 0.4  # rad, the hinge range limit
 # rad, mean proximal finger joint. The thesis states 0.55, and robosuite's finger meshes do
 # close on the handle bar below that (median 0.453 while the scripted opener pulls with the bar
 # between them; 0.55 holds on 84.8 % of those steps: `python -m envs.door.scripted
-# --mesh-fingers`). This model's fitted finger capsules are fatter and stop the fingers at about
-# 0.6-0.8 (median 0.635): 0.55 holds on 25.0 % of those steps, 0.8 on 97.5 % (16 door poses,
-# 2026-12-18). A gate that drops while the bar is held charges the option in use Φ_pull
-# (Def. 7) for a grasp it still has, so the default is 0.8 until the finger capsules fit the
-# meshes closer; `Door(grasp_closed_below=THESIS_GRASP_CLOSED_BELOW)` is the thesis's value.
+# --mesh-fingers`). This model's finger capsule chains (model._fit_finger_profiles) stop the
+# fingers a little higher (median 0.507): 0.55 holds on 62.9 % of those steps, 0.8 on all (16
+# door poses, 2026-12-18; docs/door.md, "Task"). A gate that drops while the bar is held charges
+# the option in use Φ_pull (Def. 7) for a grasp it still has, so the default is 0.8;
+# `Door(grasp_closed_below=THESIS_GRASP_CLOSED_BELOW)` is the thesis's value.
 GRASP_CLOSED_BELOW = 0.8
 THESIS_GRASP_CLOSED_BELOW = 0.55
 COUNT_XI = 10.0
