@@ -22,6 +22,7 @@ from envs.door.cpu import CpuDoor, MjxStepDoor
 from envs.door.hull import in_hull_jit
 from envs.door.model import (
     ARM_INIT_QPOS,
+    GEOMETRY,
     ModelIndex,
     export_model,
     load_model,
@@ -133,6 +134,11 @@ def test_export_loads_without_robosuite_assets(tmp_path):
     np.testing.assert_allclose(exported.geom_size, composed.geom_size, atol=1e-6)
     size = sum(os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(tmp_path) for f in fs)
     assert size < 20e6
+    # a folder exported before a collision-geometry change is refused, not run with old shapes
+    door_xml = tmp_path / "door.xml"
+    door_xml.write_text(door_xml.read_text().replace(GEOMETRY, "finger-capsules-0"))
+    with pytest.raises(ValueError, match="re-export"):
+        load_model(model_dir=str(tmp_path))
 
 
 # --- controller ----------------------------------------------------------------------------------

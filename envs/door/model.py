@@ -8,11 +8,12 @@ placement constants are those of robosuite's composed `Door` env (TableArena of 
 
 Changes for MJX (each one is listed in docs/door.md):
 - collision geometry is primitive only: each colliding mesh becomes the capsule of its bounding
-  box in the body frame (`_fit_capsules`; MuJoCo's own mesh fitting misplaced the hand's), but
-  the finger links, which become chains of capsules fitted to their profile in the flexion plane
+  box in the body frame (`_fit_capsules`; MuJoCo's own mesh fitting misplaced the hand's); the
+  finger links become chains of capsules fitted to their profile in the flexion plane instead
   (`_fit_finger_profiles`); meshes stay for rendering only (contype = conaffinity = 0, group 1);
-  cylinders become capsules; the finger tip/pad boxes are dropped (the
-  fitted distal capsules cover them and take the tip's friction);
+  cylinders become capsules; the finger tip/pad boxes are dropped (the distal capsules cover
+  their extent in the flexion plane, not their width along the joint axis, and take the tip's
+  friction);
 - contacts are restricted by contype/conaffinity bits to the pairs that matter: hand and fingers
   with handle and door panel, arm links 2-6 with the panel, and (latch only) the latch with the
   door frame. Nothing else collides (table, floor, base, shoulder, finger-finger);
@@ -88,7 +89,7 @@ PHYSICS = {
     # products on every backend (envs/solver_options.py), as for `robosuite`.
     "thesis": DoorPhysics(0.005, 10, linesearch="while", matmul_precision="highest"),
     # "fast": the same rate, tuned for MJX: pyramidal cones, 5 / 5 iterations (10 / 10 until
-    # 2026-12-15: 1.21x on one H100), and the solver sees only the 8 deepest contacts of the 26
+    # 2026-12-15: 1.21x on one H100), and the solver sees only the 8 deepest contacts of the 35
     # pairs (12 until 2026-12-15 evening: 1.087x on one H200; docs/door.md measures the task).
     "fast": DoorPhysics(0.005, 10, 5, 5, "pyramidal", 8),
     # "robosuite": robosuite's own 0.002 s x 25.
@@ -285,6 +286,7 @@ def compose(
     _fit_capsules(spec, keep=is_finger_link_mesh)
     if not mesh_fingers:
         _fit_finger_profiles(spec)
+    spec.add_text(name=GEOMETRY_TEXT, data=GEOMETRY)
     return spec
 
 
@@ -333,6 +335,10 @@ def _fit_capsules(spec: mujoco.MjSpec, keep=None) -> None:
         body_spec.add_geom(**fitted)
 
 
+# The collision geometry this code composes, written into every export and checked on load, so
+# that a model folder exported before a geometry change fails loudly instead of running the old
+# shapes. Change it with the geometry.
+GEOMETRY_TEXT, GEOMETRY = "seqsoac_collision_geometry", "finger-capsule-chains-1"
 FINGER_SEGMENTS = {"proximal": 1, "distal": 2}  # capsules per finger link (_fit_finger_profiles)
 
 
@@ -414,6 +420,12 @@ def load_model(
         if not os.path.exists(path):
             raise FileNotFoundError(f"{path} not found; export it with python -m envs.door.model")
         spec = mujoco.MjSpec.from_file(path)
+        found = next((t.data for t in spec.texts if t.name == GEOMETRY_TEXT), "none")
+        if found != GEOMETRY:
+            raise ValueError(
+                f"{path} holds collision geometry {found!r}, this code composes {GEOMETRY!r}: "
+                f"re-export it with python -m envs.door.model --export {model_dir}"
+            )
     else:
         spec = compose(latch, mesh_fingers=mesh_fingers)
     return compile_with(spec, cfg)
