@@ -302,6 +302,17 @@ _AXIS_QUAT = {  # rotates the capsule's z axis onto body axis x, y or z
 }
 
 
+def _mesh_in_body_frame(model: mujoco.MjModel, geom_name: str) -> np.ndarray:
+    """The vertices [V, 3] of a mesh geom, in the frame of the body that holds it."""
+    gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom_name)
+    mid = model.geom_dataid[gid]
+    start = model.mesh_vertadr[mid]
+    verts = model.mesh_vert[start : start + model.mesh_vertnum[mid]]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[gid])
+    return verts @ rot.reshape(3, 3).T + model.geom_pos[gid]
+
+
 def _fit_capsules(spec: mujoco.MjSpec, keep=None) -> None:
     """Every colliding mesh becomes the capsule of its axis-aligned bounding box in the body
     frame (axis = the box's longest side, radius = the larger other half-side), written as
@@ -313,13 +324,7 @@ def _fit_capsules(spec: mujoco.MjSpec, keep=None) -> None:
             continue
         if keep is not None and keep(geom.name):
             continue
-        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, geom.name)
-        mid = model.geom_dataid[gid]
-        start = model.mesh_vertadr[mid]
-        verts = model.mesh_vert[start : start + model.mesh_vertnum[mid]]
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, model.geom_quat[gid])
-        body = verts @ rot.reshape(3, 3).T + model.geom_pos[gid]
+        body = _mesh_in_body_frame(model, geom.name)
         lo, hi = body.min(0), body.max(0)
         half, centre = (hi - lo) / 2, (hi + lo) / 2
         axis = int(np.argmax(half))
@@ -366,12 +371,7 @@ def _fit_finger_profiles(spec: mujoco.MjSpec, segments: dict[str, int] = FINGER_
         axis = model.jnt_axis[model.body_jntadr[body]]
         if model.body_jntnum[body] != 1 or abs(abs(axis[0]) - 1.0) > 1e-6:
             raise ValueError(f"{geom.name}: expected one finger joint about body x, got {axis}")
-        mid = model.geom_dataid[gid]
-        start = model.mesh_vertadr[mid]
-        verts = model.mesh_vert[start : start + model.mesh_vertnum[mid]]
-        rot = np.zeros(9)
-        mujoco.mju_quat2Mat(rot, model.geom_quat[gid])
-        points = verts @ rot.reshape(3, 3).T + model.geom_pos[gid]
+        points = _mesh_in_body_frame(model, geom.name)
         n = segments["distal" if "_distal_" in geom.name else "proximal"]
         cuts = np.linspace(points[:, 2].min(), points[:, 2].max(), n + 1)
         parent, name = geom.parent, geom.name
