@@ -302,24 +302,28 @@ def test_scripted_opener_opens_the_door(cpu, opened):
     assert values[:, 2].max() > 90.0  # the door swung open
 
 
-def test_grasp_gate_holds_while_the_fingers_hold_the_bar(cpu):
+@pytest.fixture(scope="module")
+def held_angles(cpu):
+    """The mean proximal finger joint at the opener's pull steps with the bar held."""
+    return held_grip_angles(cpu, [(DOOR_POS, DOOR_QUAT)])
+
+
+def test_grasp_gate_holds_while_the_fingers_hold_the_bar(held_angles):
     """While the opener pulls with the handle bar between the fingers, g_grasp's "closed below"
     threshold holds on >= 95 % of those steps: a gate that dropped there would charge the option
     in use Φ_pull for a grasp it still has (envs/door/task.py)."""
-    angles = held_grip_angles(cpu, [(DOOR_POS, DOOR_QUAT)])
-    assert len(angles) >= 10
-    assert np.mean(angles < GRASP_CLOSED_BELOW) >= 0.95
+    assert len(held_angles) >= 10
+    assert np.mean(held_angles < GRASP_CLOSED_BELOW) >= 0.95
 
 
-def test_finger_capsules_close_on_the_bar_as_robosuites_meshes_do(cpu):
+def test_finger_capsules_close_on_the_bar_as_robosuites_meshes_do(held_angles):
     """The finger links' capsule chains (model._fit_finger_profiles) stop the fingers on the bar
     within 0.08 rad of where robosuite's own finger meshes stop them (median over the held
     steps; here the bounding-box capsules of each link stopped them 0.19 higher). With the
     meshes, the thesis's 0.55 holds on most held steps."""
-    fitted = held_grip_angles(cpu, [(DOOR_POS, DOOR_QUAT)])
     meshes = held_grip_angles(CpuDoor(mesh_fingers=True), [(DOOR_POS, DOOR_QUAT)])
     assert len(meshes) >= 10
-    assert abs(np.median(fitted) - np.median(meshes)) < 0.08
+    assert abs(np.median(held_angles) - np.median(meshes)) < 0.08
     assert np.mean(meshes < THESIS_GRASP_CLOSED_BELOW) >= 0.7
 
 

@@ -283,9 +283,10 @@ def compose(
     spec.worldbody.add_body(name=f"{DOOR}pose", mocap=True, pos=[0, 0, DOOR_Z])
     root = spec.worldbody.add_body(name=f"{DOOR}root", pos=[0, 0, DOOR_Z])  # static: posed_model
     spec.attach(_door(assets, latch), prefix=DOOR, frame=root.add_frame())
-    _fit_capsules(spec, keep=is_finger_link_mesh)
+    meshes = spec.compile()  # the meshes' vertices, which both fits read
+    _fit_capsules(spec, meshes)
     if not mesh_fingers:
-        _fit_finger_profiles(spec)
+        _fit_finger_profiles(spec, meshes)
     spec.add_text(name=GEOMETRY_TEXT, data=GEOMETRY)
     return spec
 
@@ -313,16 +314,15 @@ def _mesh_in_body_frame(model: mujoco.MjModel, geom_name: str) -> np.ndarray:
     return verts @ rot.reshape(3, 3).T + model.geom_pos[gid]
 
 
-def _fit_capsules(spec: mujoco.MjSpec, keep=None) -> None:
-    """Every colliding mesh becomes the capsule of its axis-aligned bounding box in the body
-    frame (axis = the box's longest side, radius = the larger other half-side), written as
-    explicit size/pos/quat so that no collision needs a mesh; but those whose name `keep`
-    accepts."""
-    model = spec.compile()
+def _fit_capsules(spec: mujoco.MjSpec, model: mujoco.MjModel) -> None:
+    """Every colliding mesh but the finger links' becomes the capsule of its axis-aligned
+    bounding box in the body frame (axis = the box's longest side, radius = the larger other
+    half-side), written as explicit size/pos/quat so that no collision needs a mesh. `model` is
+    `spec` compiled, for the meshes' vertices."""
     for geom in list(spec.geoms):
         if geom.type != mujoco.mjtGeom.mjGEOM_MESH or geom.contype == geom.conaffinity == 0:
             continue
-        if keep is not None and keep(geom.name):
+        if is_finger_link_mesh(geom.name):  # _fit_finger_profiles, or kept as meshes
             continue
         body = _mesh_in_body_frame(model, geom.name)
         lo, hi = body.min(0), body.max(0)
@@ -347,7 +347,9 @@ GEOMETRY_TEXT, GEOMETRY = "seqsoac_collision_geometry", "finger-capsule-chains-1
 FINGER_SEGMENTS = {"proximal": 1, "distal": 2}  # capsules per finger link (_fit_finger_profiles)
 
 
-def _fit_finger_profiles(spec: mujoco.MjSpec, segments: dict[str, int] = FINGER_SEGMENTS) -> None:
+def _fit_finger_profiles(
+    spec: mujoco.MjSpec, model: mujoco.MjModel, segments: dict[str, int] = FINGER_SEGMENTS
+) -> None:
     """Each finger link's collision mesh becomes a chain of capsules fitted to its profile in
     the flexion plane, the plane its joint turns it in (body y-z; the joint axis is body x).
 
@@ -359,8 +361,8 @@ def _fit_finger_profiles(spec: mujoco.MjSpec, segments: dict[str, int] = FINGER_
     from 20 mm to 9 mm towards the tip. The links' width along the joint axis is dropped: it
     lies along the bar in a grasp. The chain's tip capsule keeps the link geom's name, so its
     far end is the fingertip of the grasp gate (observation.GraspGeometry). docs/door.md,
-    "Task", gives what each fit closes to on the bar."""
-    model = spec.compile()
+    "Task", gives what each fit closes to on the bar. `model` is `spec` compiled before either
+    fit, for the meshes' vertices and the finger joints."""
     for geom in list(spec.geoms):
         if geom.type != mujoco.mjtGeom.mjGEOM_MESH or not is_finger_link_mesh(geom.name):
             continue
