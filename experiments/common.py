@@ -74,6 +74,10 @@ class Args:
     or egl (GPU)"""
     override: tuple[str, ...] = ()
     """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
+    env_override: tuple[str, ...] = ()
+    """env config overrides, e.g. --env-override latch=True count_xi=0 (the door's fields:
+    envs.door.env.DoorConfig; bring_ball's: envs.bring_ball.env.BringBallConfig); recorded in
+    the run's config, so evaluation and resume rebuild the same env"""
     tensorboard: bool = True
     compile_cache: str = "default"
     """folder of JAX's persistent compilation cache, so that a second run or a resume of the same
@@ -127,6 +131,16 @@ def parse_overrides(items) -> dict:
     return out
 
 
+def env_overrides(items) -> dict:
+    """`--env-override` items as env config fields; the physics config and the model folder
+    have flags of their own."""
+    out = parse_overrides(items)
+    for k, flag in (("physics", "--physics"), ("model_dir", "--models")):
+        if k in out:
+            raise SystemExit(f"error: the env's {k} is {flag}, not an --env-override")
+    return out
+
+
 def build(env_name: str, args: Args):
     """Validate the CLI and build (env, learner, config JSON); every error is one clear line."""
     if args.agent not in EXECUTION_MODELS:
@@ -139,8 +153,9 @@ def build(env_name: str, args: Args):
         )
     if env_name not in envs.SIMULATED and args.physics != Args.physics:
         raise SystemExit(f"error: --physics: {env_name!r} has no physics configs")
+    env_cfg = env_overrides(args.env_override)
     try:
-        env = envs.make_simulated(env_name, args.physics, args.models)
+        env = envs.make_simulated(env_name, args.physics, args.models, **env_cfg)
         agent = preset(env_name, args.preset, args.agent, **parse_overrides(args.override))
         train = TrainConfig(
             num_envs=args.num_envs,
@@ -158,7 +173,7 @@ def build(env_name: str, args: Args):
         if args.check_physics is not None:
             if env_name not in envs.SIMULATED:
                 raise ValueError(f"--check-physics: {env_name!r} has no physics configs")
-            envs.make_simulated(env_name, args.check_physics, args.models)  # a known name?
+            envs.make_simulated(env_name, args.check_physics, args.models, **env_cfg)
     except (ValueError, TypeError) as e:
         raise SystemExit(f"error: {e}") from None
     run_cfg = {
@@ -167,6 +182,8 @@ def build(env_name: str, args: Args):
         "preset": args.preset,
         "devices": learner.num_shards,
     }
+    if env_cfg:  # only where given, so that runs written before the flag still resume
+        run_cfg["env_overrides"] = env_cfg
     config_json = json.dumps(
         {**json.loads(to_json(agent, train)), "Run": run_cfg}, indent=2, sort_keys=True
     )
@@ -369,7 +386,9 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         save_evaluation(run_dir, summary, traj, learner.spec.names)
         print("evaluation:", json.dumps(brief_summary(summary)))
     if args.check_physics is not None and args.check_physics != args.physics:
-        other_env = envs.make_simulated(env_name, args.check_physics, args.models)
+        other_env = envs.make_simulated(
+            env_name, args.check_physics, args.models, **env_overrides(args.env_override)
+        )
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
         # The same networks in the other physics' env.
         summary, traj = evaluate_run(other, params, target_critic, cfg.eval_episodes, key)

@@ -120,10 +120,11 @@ def main(argv=None):
     agent = AgentConfig(**_tuples(config["AgentConfig"]))
     train = TrainConfig(**config["TrainConfig"])
     physics = a.physics or run["physics"]
+    env_cfg = run.get("env_overrides", {})
     if physics != run["physics"] and run["env"] not in envs.SIMULATED:
         raise SystemExit(f"error: {run['env']!r} has no physics configs (--physics {physics!r})")
     try:
-        env = envs.make_simulated(run["env"], physics, a.models)
+        env = envs.make_simulated(run["env"], physics, a.models, **env_cfg)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     suffix = "" if physics == run["physics"] else f"_{physics}"
@@ -132,7 +133,7 @@ def main(argv=None):
     # between configs): its structure locates the networks, the only leaves read.
     trained = learner
     if suffix:
-        trained_env = envs.make_simulated(run["env"], run["physics"], a.models)
+        trained_env = envs.make_simulated(run["env"], run["physics"], a.models, **env_cfg)
         trained = Learner(trained_env, agent, train, num_shards=learner.num_shards)
     keys = jax.random.split(jax.random.PRNGKey(0), train.num_seeds)
     like = jax.eval_shape(lambda k: distributed.init(trained, k), keys)

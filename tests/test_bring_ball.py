@@ -109,6 +109,8 @@ def test_unknown_physics_and_settings_are_rejected():
         BringBall(physics="turbo")
     with pytest.raises(ValueError, match="unknown BringBall settings"):
         envs.make("bring_ball", physcs="fast")
+    with pytest.raises(ValueError, match="count_xi must be a finite bonus scale >= 0"):
+        BringBall(count_xi=float("nan"))
     with pytest.raises(ValueError, match="registered"):
         envs.make("no_such_env")
 

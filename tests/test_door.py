@@ -350,6 +350,8 @@ def test_spec(batched):
     assert env.count_bins.num_cells == 100 and env.count_xi == 10.0 and env.bonus_option == 1
     with pytest.raises(ValueError, match="unknown Door settings"):
         Door(nope=1)
+    with pytest.raises(ValueError, match="count_xi must be a finite bonus scale >= 0"):
+        Door(count_xi=-1.0)  # refused before the model is composed
 
 
 @mjx_tests

@@ -113,6 +113,25 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
         run_main([*argv, "--time-limit", "0"], monkeypatch)
 
 
+def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatch):
+    """--env-override replaces env config fields: the run's config records them, its evaluation
+    rebuilds the same env (episodes of the overridden length), and a resume without them is
+    refused."""
+    import numpy as np
+
+    argv = ["--num-envs", "4", "--chunk-steps", "10", "--total-steps", "40", "--no-tensorboard"]
+    argv += ["--out", str(tmp_path), "--eval-episodes", "1", "--no-plot"]
+    argv += ["--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
+    run = run_main([*argv, "--env-override", "episode_length=30"], monkeypatch)
+    run_cfg = json.load(open(os.path.join(run, "config.json")))["Run"]
+    assert run_cfg["env_overrides"] == {"episode_length": 30}
+    assert np.load(os.path.join(run, "eval.npz"))["option"].shape[1] == 30  # [S, T, E]
+    evaluate.main([run, "--episodes", "1"])
+    assert np.load(os.path.join(run, "eval.npz"))["option"].shape[1] == 30
+    with pytest.raises(SystemExit, match=r"Run\.env_overrides"):
+        run_main([*argv, "--resume", run], monkeypatch)
+
+
 def _interrupt_argv(tmp_path) -> list[str]:
     argv = [
         "--num-envs",

@@ -132,6 +132,9 @@ def test_resume_gives_the_same_run(tmp_path):
         (Args(checkpoint_every=0), "--checkpoint-every must be >= 1"),
         (Args(physics="fidelity"), "'switches' has no physics configs"),
         (Args(check_physics="fidelity"), "'switches' has no physics configs"),
+        (Args(env_override=("speeed=0.2",)), r"unknown Switches settings \['speeed'\]"),
+        (Args(env_override=("speed=-1",)), "SwitchesConfig.speed must be positive"),
+        (Args(env_override=("physics=fast",)), "physics is --physics, not an --env-override"),
     ],
 )
 def test_bad_input_is_one_clear_error(args, message):

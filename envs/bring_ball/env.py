@@ -41,6 +41,7 @@ class BringBallConfig:
     grasp_radius: float = task_lib.GRASP_RADIUS
     grasp_width: float = task_lib.GRASP_WIDTH
     place_closing: float = options_lib.PLACE_CLOSING
+    count_xi: float = task_lib.COUNT_XI  # ξ of the grasp option's count bonus (Eq. 2.16)
 
 
 def default_config() -> BringBallConfig:
@@ -58,6 +59,8 @@ class BringBall(Env):
         self.linesearch, self.matmul_precision = physics.linesearch, physics.matmul_precision
         if cfg.episode_length <= 0 or cfg.num_reset_candidates <= 0:
             raise ValueError(f"episode_length and num_reset_candidates must be positive: {cfg}")
+        if not cfg.count_xi >= 0 or cfg.count_xi == float("inf"):
+            raise ValueError(f"count_xi must be a finite bonus scale >= 0, got {cfg.count_xi}")
         self.config = cfg
 
         self.mj_model = load_model(cfg.physics, cfg.model_dir)
@@ -86,7 +89,7 @@ class BringBall(Env):
         self.action_size = options_lib.ACTION_SIZE
         self.episode_length = cfg.episode_length
         self.count_bins = task_lib.COUNT_BINS
-        self.count_xi = task_lib.COUNT_XI
+        self.count_xi = cfg.count_xi
         self.bonus_option = task_lib.GRASP_OPTION
         self.validate()
 

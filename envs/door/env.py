@@ -47,6 +47,7 @@ class DoorConfig:
     theta_max: float = task_lib.THETA_MAX
     kp: float = 150.0
     damping_ratio: float = 1.0
+    count_xi: float = task_lib.COUNT_XI  # ξ of the grasp option's count bonus (Eq. 2.16)
 
 
 class Door(Env):
@@ -61,6 +62,8 @@ class Door(Env):
         self.matmul_precision = physics.matmul_precision
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")
+        if not cfg.count_xi >= 0 or cfg.count_xi == float("inf"):
+            raise ValueError(f"count_xi must be a finite bonus scale >= 0, got {cfg.count_xi}")
         self.config = cfg
 
         self.mj_model = load_model(cfg.physics, cfg.model_dir, cfg.latch)
@@ -85,7 +88,7 @@ class Door(Env):
         self.action_size = options_lib.ACTION_SIZE
         self.episode_length = cfg.episode_length
         self.count_bins = task_lib.COUNT_BINS
-        self.count_xi = task_lib.COUNT_XI
+        self.count_xi = cfg.count_xi
         self.bonus_option = task_lib.GRASP_OPTION
         self.validate()
 
