@@ -586,6 +586,7 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
             gains,
             traj["beta"],
             traj["next_stage_values"],
+            traj["stage_values"],
         )
     max_pot = traj["max_potential"].mean(1)
     return {

@@ -65,10 +65,11 @@ def write_video(
 
 def switching_table(switching: dict) -> str:
     """`eval/switching` as text: one row per option in use and progress at s' (how many leading
-    gates are open), with every option's value there, the switch gain, β and σ(gain / κ)."""
+    gates are open), with every option's value there, the switch gain, β, σ(gain / κ) and the
+    share of steps that closed a gate (`undone`, where recorded)."""
     names = list(switching)
     head = ["option", "progress", "share"] + [f"Q {n}" for n in names]
-    head += ["gain", "beta", "sigma(gain/k)"]
+    head += ["gain", "beta", "sigma(gain/k)", "undone"]
     rows = [head]
     for option, by_progress in switching.items():
         for progress, r in by_progress.items():
@@ -76,6 +77,7 @@ def switching_table(switching: dict) -> str:
             row += [f"{r['values'][n]:.2f}" for n in names]
             row += [f"{r[k]:+.2f}" if k == "switch_gain" else f"{r[k]:.2f}" for k in
                     ("switch_gain", "beta", "beta_at_equilibrium")]  # fmt: skip
+            row.append(f"{r['undone']:.3f}" if "undone" in r else "-")
             rows.append(row)
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in rows]

@@ -79,6 +79,7 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     for name in used:
         assert abs(sum(r["share"] for r in switching[name].values()) - 1.0) < 1e-6
         assert all(0.0 <= r["beta"] <= 1.0 for r in switching[name].values())
+        assert all(0.0 <= r["undone"] <= 1.0 for r in switching[name].values())
 
     out = plot.main([run, "--out", str(tmp_path / "figs")])
     figs = set(os.listdir(out))

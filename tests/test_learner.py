@@ -365,7 +365,7 @@ def test_switch_gains_and_switching_by_progress(env):
     """The switch gain is Q(s', ω') − Q(s', ω) for the chain (4 wraps to 0) and V_Ω − Q(s', ω)
     under π_Ω's softmax for option-critic; `switching` groups it, β and every option's value by
     option and progress at s', with β's equilibrium σ(gain / κ), or 1 / 0 by the gain's sign
-    at κ = 0."""
+    at κ = 0, and with the stage values of s the share of steps that closed a gate."""
     q = np.array([[[1.0, 3, 0, 0, 0]], [[5.0, 0, 0, 0, 2]], [[4.0, 0, 1, 0, 0]]])  # [T, E, N]
     options = np.array([[0], [4], [0]])
     np.testing.assert_allclose(switch_gains("options-chain", options, q), [[2.0], [3.0], [-4.0]])
@@ -392,6 +392,12 @@ def test_switch_gains_and_switching_by_progress(env):
     np.testing.assert_allclose(first["progress_1"]["beta_at_equilibrium"], 1 / (1 + np.exp(8)))
     last = out[names[4]]["progress_2"]
     assert last["share"] == 1.0 and last["switch_gain"] == 3.0 and last["beta"] == 0.9
+    assert "undone" not in last  # only with the stage values of s
+    # The third step left a state of progress 2 for one of progress 1: it closed a gate.
+    sv_before = np.array([[[0.5, 0, 0, 0, 0]], [[1, 1, 0.5, 1, 0.9]], [[1, 1, 0.5, 1, 0.9]]])
+    out = switching(task, names, kappa, options, q, chain, beta, sv, sv_before)
+    assert out[names[0]]["progress_1"]["undone"] == 1.0
+    assert out[names[0]]["progress_0"]["undone"] == out[names[4]]["progress_2"]["undone"] == 0.0
     critic = switch_gains("option-critic", options, q)
     zero = switching(task, names, np.zeros(5), options, q, critic, beta, sv)
     assert zero[names[4]]["progress_2"]["beta_at_equilibrium"] == 1.0  # V_Ω > Q(s', ω): go
