@@ -20,10 +20,19 @@ import argparse
 import csv
 import json
 import os
+import re
 import warnings
 from collections import defaultdict
 
 import numpy as np
+
+
+def run_group(agent: str, env_overrides: dict) -> str:
+    """The label a run's curves and table rows go under: its agent, with the env config fields
+    it overrode (an ablation such as `--env-override count_xi=0` is a line of its own)."""
+    if not env_overrides:
+        return agent
+    return f"{agent} ({', '.join(f'{k}={v}' for k, v in sorted(env_overrides.items()))})"
 
 
 def load_run(run_dir: str) -> dict:
@@ -46,6 +55,9 @@ def load_run(run_dir: str) -> dict:
     return {
         "dir": run_dir,
         "agent": config["AgentConfig"]["execution"],
+        "group": run_group(
+            config["AgentConfig"]["execution"], config.get("Run", {}).get("env_overrides", {})
+        ),
         "env": config.get("Run", {}).get("env", "?"),
         "physics": config.get("Run", {}).get("physics"),
         "rows": rows,
@@ -72,7 +84,8 @@ def load_runs(run_dirs: list[str]) -> list[dict]:
 
 
 def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """agent -> (env steps [T], values [seeds, T]) from the per-seed lists of `key`."""
+    """group (`run_group`) -> (env steps [T], values [seeds, T]) from the per-seed lists of
+    `key`."""
     by_agent = defaultdict(list)
     for run in runs:
         steps = np.array([r["env_steps"] for r in run["rows"]], np.float64)
@@ -81,7 +94,7 @@ def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray
         vals = np.array(
             [r.get(key + "/per_seed", [np.nan] * seeds) for r in run["rows"]], np.float64
         )
-        by_agent[run["agent"]].append((steps, vals.T))
+        by_agent[run["group"]].append((steps, vals.T))
     out = {}
     for agent, parts in by_agent.items():
         t = min(len(p[0]) for p in parts)
@@ -176,7 +189,7 @@ def plot_option_use(run: dict, path: str, seed: int = 0, episode: int = 0):
     ax2 = ax.twinx()
     ax2.plot(t, potential, color="tab:red")
     ax2.set_ylabel("composite task potential", color="tab:red")
-    ax.set_title(f"{run['env']} / {run['agent']}: option use over a test episode")
+    ax.set_title(f"{run['env']} / {run['group']}: option use over a test episode")
     if switch:
         ax.set_xlabel("")
         ax3.plot(t, beta, color="tab:blue", lw=0.8)
@@ -233,9 +246,10 @@ def main(argv=None):
         )
     seen = set()
     for run in runs:
-        if run["eval"] is not None and run["agent"] not in seen:
-            seen.add(run["agent"])
-            plot_option_use(run, os.path.join(out, f"option_use_{run['agent']}"))
+        if run["eval"] is not None and run["group"] not in seen:
+            seen.add(run["group"])
+            name = re.sub(r"[^\w.=-]+", "_", run["group"]).strip("_")
+            plot_option_use(run, os.path.join(out, f"option_use_{name}"))
     print(f"figures in {out}: {sorted(os.listdir(out))}")
     return out
 

@@ -2,7 +2,8 @@
 
     python -m experiments.report runs/bring_ball__* runs/door__* --out experiments/RESULTS.md
 
-Per (env, agent), over all seeds of all given runs: the final max composite task potential
+Per (env, agent; a run with env overrides under its own `plot.run_group` label), over all seeds
+of all given runs: the final max composite task potential
 (mean ± std over seeds of the last `--last` logged chunks in which episodes ended), env steps
 and training wall-clock until the seed mean first reaches 80 % of the upper bound, the
 evaluation's partition score (until each episode's maximum potential; over the whole episode
@@ -72,9 +73,9 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
             with np.errstate(all="ignore"):
                 mean = np.nanmean(vals, axis=0)
             hit = np.flatnonzero(mean >= THRESHOLD * bound)
-            first = next(r for r in env_runs if r["agent"] == agent)
+            first = next(r for r in env_runs if r["group"] == agent)
             seconds = _train_seconds(first)[: len(steps)]
-            evals = [r["eval_summary"] for r in env_runs if r["agent"] == agent]
+            evals = [r["eval_summary"] for r in env_runs if r["group"] == agent]
             partition, whole = [], []  # (SAC's are None: one option, no partition)
             for e in filter(None, evals):
                 if "eval/partition_score_whole_episode" in e:
@@ -111,7 +112,7 @@ def physics_checks(runs: list[dict]) -> list[dict]:
         own = (r["eval_summary"] or {}).get("eval/max_task_potential")
         for physics, summary in r.get("eval_other_physics", {}).items():
             if own is not None and "eval/max_task_potential" in summary:
-                key = (r["env"], r["agent"], r["physics"], physics)
+                key = (r["env"], r["group"], r["physics"], physics)
                 groups.setdefault(key, []).append((own, summary["eval/max_task_potential"]))
     out = []
     for (env, agent, trained, other), pairs in sorted(groups.items()):

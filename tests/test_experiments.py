@@ -131,6 +131,10 @@ def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatc
     assert np.load(os.path.join(run, "eval.npz"))["option"].shape[1] == 30
     with pytest.raises(SystemExit, match=r"Run\.env_overrides"):
         run_main([*argv, "--resume", run], monkeypatch)
+    out = plot.main([run, "--out", str(tmp_path / "figs")])  # the ablation's own label
+    assert "option_use_options-chain_episode_length=30.png" in os.listdir(out)
+    with open(os.path.join(out, "max_task_potential.csv")) as f:
+        assert next(f) and next(f).startswith("options-chain (episode_length=30),")
 
 
 def _interrupt_argv(tmp_path) -> list[str]:

@@ -6,7 +6,7 @@ import pytest
 from experiments import report
 
 
-def _run(env, agent, potentials, returns, partition, sps=1000.0, step=1000):
+def _run(env, agent, potentials, returns, partition, sps=1000.0, step=1000, group=None):
     """A loaded run (as experiments.plot.load_run returns it) with per-seed curves [T, seeds]."""
     potentials, returns = np.asarray(potentials, float), np.asarray(returns, float)
     rows = [
@@ -23,7 +23,8 @@ def _run(env, agent, potentials, returns, partition, sps=1000.0, step=1000):
         if partition is None
         else {"eval/partition_score": partition, "eval/partition_score_whole_episode": partition}
     )
-    return {"env": env, "agent": agent, "rows": rows, "eval": None, "eval_summary": summary}
+    run = {"env": env, "agent": agent, "group": group or agent, "rows": rows, "eval": None}
+    return {**run, "eval_summary": summary}
 
 
 def _door_runs(sac_final=120.0):
@@ -49,6 +50,22 @@ def test_table_numbers():
     assert chain["seconds_to_80"] == pytest.approx(18.0)
     assert table["option-critic"]["steps_to_80"] == 9_000
     assert table["sac"]["steps_to_80"] == 9_000 and table["sac"]["partition"] is None
+
+
+def test_runs_with_env_overrides_are_rows_of_their_own():
+    """An ablation (`--env-override count_xi=0`) is its own row; the claims read the agents'
+    runs without overrides."""
+    from experiments.plot import run_group
+
+    group = run_group("options-chain", {"count_xi": 0})
+    assert group == "options-chain (count_xi=0)" and run_group("sac", {}) == "sac"
+    flat = np.zeros((10, 2))
+    runs = [*_door_runs(), _run("door", "options-chain", flat, flat, 0.1, group=group)]
+    table = report.summarize(runs, last=1)["door"]
+    assert table["options-chain"]["final"] == pytest.approx(125.0)
+    assert table[group]["final"] == 0.0 and table[group]["partition"] == pytest.approx(0.1)
+    verdicts = {c: v for c, v, _ in report.claims(report.summarize(runs, last=1))}
+    assert verdicts["door: all agents reach similar asymptotic potential"] == "reproduced"
 
 
 def test_claim_verdicts_follow_the_numbers():
@@ -160,6 +177,6 @@ def test_curves_count_rows_logged_before_a_metric_existed_as_nan():
     from experiments.plot import curves
 
     rows = [{"env_steps": 10}, {"env_steps": 20, "k/per_seed": [1.0, 2.0]}]
-    steps, vals = curves([{"agent": "a", "rows": rows}], "k")["a"]
+    steps, vals = curves([{"agent": "a", "group": "a", "rows": rows}], "k")["a"]
     assert steps.tolist() == [10, 20]
     np.testing.assert_array_equal(vals, [[np.nan, 1.0], [np.nan, 2.0]])
