@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import numbers
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -88,13 +89,43 @@ def option_specs(
     )
 
 
+_FIELD_TYPES = {
+    "bool": (bool,),
+    "int": (numbers.Integral,),
+    "float": (numbers.Real,),
+    "str": (str,),
+}
+
+
+def _typed(env_name: str, field: dataclasses.Field, value: Any) -> Any:
+    """`value` checked against the field's annotation (bool, int, float, str, optionally
+    `| None`): a CLI's `latch=false` or `count_xi=high` is refused by name instead of passing as
+    a truthy string; an integer given for a float field becomes a float."""
+    spec = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
+    names = [t.strip() for t in str(spec).split("|")]
+    if value is None and "None" in names:
+        return value
+    allowed = tuple(t for n in names for t in _FIELD_TYPES.get(n, ()))
+    if not allowed:  # an annotation this check does not know
+        return value
+    if (isinstance(value, bool) and bool not in allowed) or not isinstance(value, allowed):
+        raise ValueError(
+            f"{env_name} setting {field.name} must be {' or '.join(names)}, got {value!r}"
+        )
+    if "float" in names and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
 def replace_config(base: Any, overrides: Mapping[str, Any], env_name: str) -> Any:
-    """`dataclasses.replace(base, **overrides)`, refusing unknown fields by name."""
-    fields = {f.name for f in dataclasses.fields(base)}
-    unknown = sorted(set(overrides) - fields)
+    """`dataclasses.replace(base, **overrides)`, refusing unknown fields by name and values of
+    the wrong type (`_typed`)."""
+    fields = {f.name: f for f in dataclasses.fields(base)}
+    unknown = sorted(set(overrides) - set(fields))
     if unknown:
         raise ValueError(f"unknown {env_name} settings {unknown}; valid: {sorted(fields)}")
-    return dataclasses.replace(base, **overrides)
+    typed = {k: _typed(env_name, fields[k], v) for k, v in overrides.items()}
+    return dataclasses.replace(base, **typed)
 
 
 def layout_mask(layout: Mapping[str, slice], names: Sequence[str], size: int) -> np.ndarray:

@@ -25,7 +25,7 @@ import numpy as np
 import envs
 from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import EXECUTION_MODELS, TrainConfig, check_compatible, to_json
-from seqsoac_jax.evaluation import option_use, switch_gains, switching
+from seqsoac_jax.evaluation import option_use, switch_gains, switching, undone
 from seqsoac_jax.presets import preset
 from seqsoac_jax.train import Learner
 
@@ -77,7 +77,8 @@ class Args:
     env_override: tuple[str, ...] = ()
     """env config overrides, e.g. --env-override latch=True count_xi=0 (the door's fields:
     envs.door.env.DoorConfig; bring_ball's: envs.bring_ball.env.BringBallConfig); recorded in
-    the run's config, so evaluation and resume rebuild the same env"""
+    the run's config, so evaluation rebuilds the same env and `--resume` takes them where this
+    flag is not given (other values are refused)"""
     tensorboard: bool = True
     compile_cache: str = "default"
     """folder of JAX's persistent compilation cache, so that a second run or a resume of the same
@@ -141,6 +142,19 @@ def env_overrides(items) -> dict:
     return out
 
 
+def with_saved_env_overrides(args: Args) -> Args:
+    """A `--resume` without `--env-override` takes the run's own (`Run.env_overrides`), so that
+    resuming needs no more than the run folder beside the original flags."""
+    if not args.resume or args.env_override:
+        return args
+    try:
+        with open(os.path.join(args.resume, "config.json")) as f:
+            saved = json.load(f).get("Run", {}).get("env_overrides", {})
+    except (OSError, ValueError):
+        return args  # no readable config: the resume reports what is missing
+    return dataclasses.replace(args, env_override=tuple(f"{k}={v!r}" for k, v in saved.items()))
+
+
 def build(env_name: str, args: Args):
     """Validate the CLI and build (env, learner, config JSON); every error is one clear line."""
     if args.agent not in EXECUTION_MODELS:
@@ -183,7 +197,9 @@ def build(env_name: str, args: Args):
         "devices": learner.num_shards,
     }
     if env_cfg:  # only where given, so that runs written before the flag still resume
-        run_cfg["env_overrides"] = env_cfg
+        # As the env holds them (an integer given for a float field is a float there).
+        config = getattr(env, "config", None)
+        run_cfg["env_overrides"] = {k: getattr(config, k, v) for k, v in env_cfg.items()}
     config_json = json.dumps(
         {**json.loads(to_json(agent, train)), "Run": run_cfg}, indent=2, sort_keys=True
     )
@@ -249,6 +265,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     primary = jax.process_index() == 0  # writes the run folder's files; every process trains
+    args = with_saved_env_overrides(args)
     _, learner, config_json = build(env_name, args)
     cfg = learner.train_cfg
 
@@ -543,7 +560,8 @@ def save_evaluation(
 
 def brief_summary(summary: dict) -> dict:
     """The evaluation summary's headline figures, for the console (eval.json has them all)."""
-    return {k: v for k, v in summary.items() if "per_seed" not in k and k != "eval/switching"}
+    tables = ("eval/switching", "eval/undone")
+    return {k: v for k, v in summary.items() if "per_seed" not in k and k not in tables}
 
 
 def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key):
@@ -575,8 +593,15 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
         learner.agent.option_temperature,
     )
     traj["switch_gain"] = gains.astype(np.float32)
-    switch = {}  # SAC: one option, nothing hands over
+    switch, lost = {}, {}  # SAC: one option, nothing hands over
     if learner.spec.execution != "sac":
+        lost = undone(
+            learner.env.task,
+            learner.spec.names,
+            traj["option"],
+            traj["stage_values"],
+            traj["next_stage_values"],
+        )
         switch = switching(
             learner.env.task,
             learner.spec.names,
@@ -586,7 +611,6 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
             gains,
             traj["beta"],
             traj["next_stage_values"],
-            traj["stage_values"],
         )
     max_pot = traj["max_potential"].mean(1)
     return {
@@ -599,4 +623,5 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
         "eval/switching": switch,
+        "eval/undone": lost,
     }, traj

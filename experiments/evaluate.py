@@ -9,6 +9,7 @@ use) and, with `--video`, an option-annotated video of seed 0's first episode.
 bring_ball policy trained under `fast` checked under dm_control's `fidelity`: the fast config is
 fit for training only if what it trains still works under the reference physics. Its files are
 `eval_<NAME>.json` / `.npz` (and `eval_episode_<NAME>`), next to the run's own `eval.json`.
+The env is rebuilt with the run's `--env-override` fields (`Run.env_overrides` of its config).
 """
 
 from __future__ import annotations
@@ -65,11 +66,10 @@ def write_video(
 
 def switching_table(switching: dict) -> str:
     """`eval/switching` as text: one row per option in use and progress at s' (how many leading
-    gates are open), with every option's value there, the switch gain, β, σ(gain / κ) and the
-    share of steps that closed a gate (`undone`, where recorded)."""
+    gates are open), with every option's value there, the switch gain, β and σ(gain / κ)."""
     names = list(switching)
     head = ["option", "progress", "share"] + [f"Q {n}" for n in names]
-    head += ["gain", "beta", "sigma(gain/k)", "undone"]
+    head += ["gain", "beta", "sigma(gain/k)"]
     rows = [head]
     for option, by_progress in switching.items():
         for progress, r in by_progress.items():
@@ -77,11 +77,24 @@ def switching_table(switching: dict) -> str:
             row += [f"{r['values'][n]:.2f}" for n in names]
             row += [f"{r[k]:+.2f}" if k == "switch_gain" else f"{r[k]:.2f}" for k in
                     ("switch_gain", "beta", "beta_at_equilibrium")]  # fmt: skip
-            row.append(f"{r['undone']:.3f}" if "undone" in r else "-")
             rows.append(row)
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     return "why the options hand over (values at s', from the target critics):\n" + "\n".join(lines)
+
+
+def undone_table(undone: dict) -> str:
+    """`eval/undone` as text: per option and progress at s, the steps that left such a state
+    and the share of them that closed a gate."""
+    rows = [
+        f"  {option}: progress {p.removeprefix('progress_')}: {r['undone']:.3f} of {r['left']}"
+        for option, by_progress in undone.items()
+        for p, r in by_progress.items()
+    ]
+    return (
+        "gates closed by the option in use (share of its steps from a state of that progress):\n"
+        + "\n".join(rows)
+    )
 
 
 def main(argv=None):
@@ -149,6 +162,8 @@ def main(argv=None):
     print(json.dumps(brief_summary(summary), indent=2))
     if summary["eval/switching"]:
         print(switching_table(summary["eval/switching"]))
+    if any(summary.get("eval/undone", {}).values()):
+        print(undone_table(summary["eval/undone"]))
 
     if a.video:
         path = write_video(a.run, run["env"], learner, params, target_critic, a.seed, suffix)

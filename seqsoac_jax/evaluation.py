@@ -95,14 +95,11 @@ def switching(
     gains,
     beta,
     next_stage_values,
-    stage_values=None,
 ) -> dict:
     """Why the options hand over where they do, per option and per progress at s' (the number
     of leading gates open: for bring_ball 0 before the grasp, 1 while grasped): the share of
     that option's steps, every option's mean value there, the mean switch gain, the mean β of
-    the option and the mean β = σ(gain / κ_ω) its termination loss points to; with the
-    `stage_values` of s, also `undone`: the share of those steps that closed a gate open at s
-    (progress fell: the errant behaviour Def. 7 charges the option with). The chain's
+    the option and the mean β = σ(gain / κ_ω) its termination loss points to. The chain's
     option use is clean only where these gains are several κ wide; the lapping seen at small
     scale is β at σ(gain / κ) ≈ 0.5 where the critics value the options alike
     (experiments/RESULTS.md). Inputs: `Learner.evaluate`'s trajectories, any leading shape,
@@ -112,9 +109,6 @@ def switching(
     b = np.asarray(beta, np.float64)
     gain = np.asarray(gains, np.float64)
     prog = np.asarray(progress(task, jnp.asarray(next_stage_values)))
-    undone = None
-    if stage_values is not None:
-        undone = np.asarray(progress(task, jnp.asarray(stage_values))) > prog
     kap = np.asarray(kappa, np.float64)[options]
     # κ = 0 (option-critic): the loss is least at β = 1 where terminating gains, else at 0.
     scale = np.where(kap > 0, kap, 1.0)
@@ -132,7 +126,31 @@ def switching(
                 "beta": float(b[sel].mean()),
                 "beta_at_equilibrium": float(equilibrium[sel].mean()),
             }
-            if undone is not None:
-                rows[f"progress_{int(g)}"]["undone"] = float(undone[sel].mean())
+        out[str(name)] = rows
+    return out
+
+
+def undone(task: SequentialTask, option_names, options, stage_values, next_stage_values) -> dict:
+    """Which option undoes finished subtasks, per option and per progress at s (the number of
+    leading gates open where it acted): `left`, the number of the option's steps from such a
+    state, and `undone`, the share of them after which fewer gates were open at s' (the errant
+    behaviour Def. 7 charges the option in use with, e.g. a grasp lost). Progress 0 has no gate
+    to lose and is left out. Inputs: `Learner.evaluate`'s options and the stage values of s and
+    s', any leading shape."""
+    options = np.asarray(options)
+    before = np.asarray(progress(task, jnp.asarray(stage_values)))
+    after = np.asarray(progress(task, jnp.asarray(next_stage_values)))
+    out = {}
+    for w, name in enumerate(option_names):
+        mine = options == w
+        rows = {}
+        for g in np.unique(before[mine]):
+            if g == 0:
+                continue
+            sel = mine & (before == g)
+            rows[f"progress_{int(g)}"] = {
+                "left": int(sel.sum()),
+                "undone": float((after[sel] < g).mean()),
+            }
         out[str(name)] = rows
     return out

@@ -76,10 +76,12 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     assert used and set(switching) == set(
         json.load(open(os.path.join(run, "eval.json")))["eval/switching"]
     )
+    lost = summary["eval/undone"]  # per option: its steps from states with a gate open
+    assert set(lost) == set(switching)
+    assert all(set(r) == {"left", "undone"} for rows in lost.values() for r in rows.values())
     for name in used:
         assert abs(sum(r["share"] for r in switching[name].values()) - 1.0) < 1e-6
         assert all(0.0 <= r["beta"] <= 1.0 for r in switching[name].values())
-        assert all(0.0 <= r["undone"] <= 1.0 for r in switching[name].values())
 
     out = plot.main([run, "--out", str(tmp_path / "figs")])
     figs = set(os.listdir(out))
@@ -116,25 +118,31 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
 
 def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatch):
     """--env-override replaces env config fields: the run's config records them, its evaluation
-    rebuilds the same env (episodes of the overridden length), and a resume without them is
-    refused."""
+    rebuilds the same env (episodes of the overridden length), a resume takes them from the run
+    folder, and a resume with other values is refused."""
     import numpy as np
 
     argv = ["--num-envs", "4", "--chunk-steps", "10", "--total-steps", "40", "--no-tensorboard"]
     argv += ["--out", str(tmp_path), "--eval-episodes", "1", "--no-plot"]
     argv += ["--override", "batch_size=8", "buffer_size=256", "learning_starts=8"]
-    run = run_main([*argv, "--env-override", "episode_length=30"], monkeypatch)
+    overrides = ["--env-override", "episode_length=30", "speed=1"]
+    run = run_main([*argv, *overrides], monkeypatch)
     run_cfg = json.load(open(os.path.join(run, "config.json")))["Run"]
-    assert run_cfg["env_overrides"] == {"episode_length": 30}
+    assert run_cfg["env_overrides"] == {"episode_length": 30, "speed": 1.0}  # as the env has them
+    assert isinstance(run_cfg["env_overrides"]["speed"], float)
     assert np.load(os.path.join(run, "eval.npz"))["option"].shape[1] == 30  # [S, T, E]
     evaluate.main([run, "--episodes", "1"])
     assert np.load(os.path.join(run, "eval.npz"))["option"].shape[1] == 30
     with pytest.raises(SystemExit, match=r"Run\.env_overrides"):
-        run_main([*argv, "--resume", run], monkeypatch)
+        run_main([*argv, "--resume", run, "--env-override", "episode_length=40"], monkeypatch)
+    longer = [a if a != "40" else "80" for a in argv]  # --total-steps 80: one more chunk
+    assert run_main([*longer, "--resume", run], monkeypatch) == run
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
+    assert [r["env_steps"] for r in rows] == [40, 80]
     out = plot.main([run, "--out", str(tmp_path / "figs")])  # the ablation's own label
-    assert "option_use_options-chain_episode_length=30.png" in os.listdir(out)
+    assert "option_use_options-chain_episode_length=30_speed=1.0.png" in os.listdir(out)
     with open(os.path.join(out, "max_task_potential.csv")) as f:
-        assert next(f) and next(f).startswith("options-chain (episode_length=30),")
+        assert next(f) and next(f).startswith("\"options-chain (episode_length=30, speed=1.0)\",")
 
 
 def _interrupt_argv(tmp_path) -> list[str]:

@@ -10,7 +10,14 @@ import pytest
 from envs.switches import Switches
 from seqsoac_jax import losses, replay
 from seqsoac_jax.config import AgentConfig, TrainConfig
-from seqsoac_jax.evaluation import option_groups, option_use, progress, switch_gains, switching
+from seqsoac_jax.evaluation import (
+    option_groups,
+    option_use,
+    progress,
+    switch_gains,
+    switching,
+    undone,
+)
 from seqsoac_jax.networks import bernoulli_entropy
 from seqsoac_jax.options import AgentSpec, chain_next, next_option, option_policy
 from seqsoac_jax.train import Learner
@@ -365,7 +372,7 @@ def test_switch_gains_and_switching_by_progress(env):
     """The switch gain is Q(s', ω') − Q(s', ω) for the chain (4 wraps to 0) and V_Ω − Q(s', ω)
     under π_Ω's softmax for option-critic; `switching` groups it, β and every option's value by
     option and progress at s', with β's equilibrium σ(gain / κ), or 1 / 0 by the gain's sign
-    at κ = 0, and with the stage values of s the share of steps that closed a gate."""
+    at κ = 0; `undone` counts, per option and progress at s, the steps that closed a gate."""
     q = np.array([[[1.0, 3, 0, 0, 0]], [[5.0, 0, 0, 0, 2]], [[4.0, 0, 1, 0, 0]]])  # [T, E, N]
     options = np.array([[0], [4], [0]])
     np.testing.assert_allclose(switch_gains("options-chain", options, q), [[2.0], [3.0], [-4.0]])
@@ -392,12 +399,11 @@ def test_switch_gains_and_switching_by_progress(env):
     np.testing.assert_allclose(first["progress_1"]["beta_at_equilibrium"], 1 / (1 + np.exp(8)))
     last = out[names[4]]["progress_2"]
     assert last["share"] == 1.0 and last["switch_gain"] == 3.0 and last["beta"] == 0.9
-    assert "undone" not in last  # only with the stage values of s
-    # The third step left a state of progress 2 for one of progress 1: it closed a gate.
+    # The third step (option 0) left a state of progress 2 for one of progress 1: a gate closed.
     sv_before = np.array([[[0.5, 0, 0, 0, 0]], [[1, 1, 0.5, 1, 0.9]], [[1, 1, 0.5, 1, 0.9]]])
-    out = switching(task, names, kappa, options, q, chain, beta, sv, sv_before)
-    assert out[names[0]]["progress_1"]["undone"] == 1.0
-    assert out[names[0]]["progress_0"]["undone"] == out[names[4]]["progress_2"]["undone"] == 0.0
+    lost = undone(task, names, options, sv_before, sv)
+    assert lost[names[0]] == {"progress_2": {"left": 1, "undone": 1.0}}
+    assert lost[names[4]] == {"progress_2": {"left": 1, "undone": 0.0}} and lost[names[1]] == {}
     critic = switch_gains("option-critic", options, q)
     zero = switching(task, names, np.zeros(5), options, q, critic, beta, sv)
     assert zero[names[4]]["progress_2"]["beta_at_equilibrium"] == 1.0  # V_Ω > Q(s', ω): go
