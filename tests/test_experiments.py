@@ -142,7 +142,7 @@ def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatc
     out = plot.main([run, "--out", str(tmp_path / "figs")])  # the ablation's own label
     assert "option_use_options-chain_episode_length=30_speed=1.0.png" in os.listdir(out)
     with open(os.path.join(out, "max_task_potential.csv")) as f:
-        assert next(f) and next(f).startswith("\"options-chain (episode_length=30, speed=1.0)\",")
+        assert next(f) and next(f).startswith('"options-chain (episode_length=30, speed=1.0)",')
 
 
 def _interrupt_argv(tmp_path) -> list[str]:
