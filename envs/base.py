@@ -117,6 +117,12 @@ def _typed(env_name: str, field: dataclasses.Field, value: Any) -> Any:
     return value
 
 
+def check_count_xi(env_name: str, xi: float) -> None:
+    """ξ of the count bonus (Eq. 2.16) scales a reward: it must be finite and >= 0."""
+    if not xi >= 0 or xi == float("inf"):
+        raise ValueError(f"{env_name} count_xi must be a finite bonus scale >= 0, got {xi}")
+
+
 def replace_config(base: Any, overrides: Mapping[str, Any], env_name: str) -> Any:
     """`dataclasses.replace(base, **overrides)`, refusing unknown fields by name and values of
     the wrong type (`_typed`)."""

@@ -142,17 +142,26 @@ def env_overrides(items) -> dict:
     return out
 
 
-def with_saved_env_overrides(args: Args) -> Args:
-    """A `--resume` without `--env-override` takes the run's own (`Run.env_overrides`), so that
-    resuming needs no more than the run folder beside the original flags."""
-    if not args.resume or args.env_override:
+def with_saved_overrides(args: Args) -> Args:
+    """A `--resume` without `--override` (or `--env-override`) takes the run's own
+    (`Run.agent_overrides`, `Run.env_overrides`), so that resuming needs no more than the run
+    folder beside the original flags."""
+    if not args.resume or (args.override and args.env_override):
         return args
     try:
         with open(os.path.join(args.resume, "config.json")) as f:
-            saved = json.load(f).get("Run", {}).get("env_overrides", {})
+            saved = json.load(f).get("Run", {})
     except (OSError, ValueError):
         return args  # no readable config: the resume reports what is missing
-    return dataclasses.replace(args, env_override=tuple(f"{k}={v!r}" for k, v in saved.items()))
+
+    def items(d: dict) -> tuple[str, ...]:
+        return tuple(f"{k}={v!r}" for k, v in d.items())
+
+    return dataclasses.replace(
+        args,
+        override=args.override or items(saved.get("agent_overrides", {})),
+        env_override=args.env_override or items(saved.get("env_overrides", {})),
+    )
 
 
 def build(env_name: str, args: Args):
@@ -168,9 +177,10 @@ def build(env_name: str, args: Args):
     if env_name not in envs.SIMULATED and args.physics != Args.physics:
         raise SystemExit(f"error: --physics: {env_name!r} has no physics configs")
     env_cfg = env_overrides(args.env_override)
+    agent_cfg = parse_overrides(args.override)
     try:
         env = envs.make_simulated(env_name, args.physics, args.models, **env_cfg)
-        agent = preset(env_name, args.preset, args.agent, **parse_overrides(args.override))
+        agent = preset(env_name, args.preset, args.agent, **agent_cfg)
         train = TrainConfig(
             num_envs=args.num_envs,
             total_steps=args.total_steps,
@@ -196,8 +206,12 @@ def build(env_name: str, args: Args):
         "preset": args.preset,
         "devices": learner.num_shards,
     }
-    if env_cfg:  # only where given, so that runs written before the flag still resume
-        # As the env holds them (an integer given for a float field is a float there).
+    # Only where given, so that runs written before these were recorded still resume; as the
+    # configs hold them (an integer given for a float field is a float there). The plots and
+    # the report label a run by them (`experiments.plot.run_group`).
+    if agent_cfg:
+        run_cfg["agent_overrides"] = {k: getattr(agent, k) for k in agent_cfg}
+    if env_cfg:
         config = getattr(env, "config", None)
         run_cfg["env_overrides"] = {k: getattr(config, k, v) for k, v in env_cfg.items()}
     config_json = json.dumps(
@@ -265,7 +279,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     primary = jax.process_index() == 0  # writes the run folder's files; every process trains
-    args = with_saved_env_overrides(args)
+    args = with_saved_overrides(args)
     _, learner, config_json = build(env_name, args)
     cfg = learner.train_cfg
 
@@ -403,9 +417,8 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         save_evaluation(run_dir, summary, traj, learner.spec.names)
         print("evaluation:", json.dumps(brief_summary(summary)))
     if args.check_physics is not None and args.check_physics != args.physics:
-        other_env = envs.make_simulated(
-            env_name, args.check_physics, args.models, **env_overrides(args.env_override)
-        )
+        env_cfg = json.loads(config_json)["Run"].get("env_overrides", {})
+        other_env = envs.make_simulated(env_name, args.check_physics, args.models, **env_cfg)
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
         # The same networks in the other physics' env.
         summary, traj = evaluate_run(other, params, target_critic, cfg.eval_episodes, key)

@@ -28,17 +28,19 @@ from collections import defaultdict
 import numpy as np
 
 
-def run_group(agent: str, env_overrides: dict) -> str:
-    """The label a run's curves and table rows go under: its agent, with the env config fields
-    it overrode (an ablation such as `--env-override count_xi=0` is a line of its own)."""
-    if not env_overrides:
+def run_group(agent: str, overrides: dict) -> str:
+    """The label a run's curves and table rows go under: its agent, with the config fields it
+    overrode (`Run.agent_overrides` and `Run.env_overrides`), so that an ablation such as
+    `--env-override count_xi=0` or `--override batch_size=512` is a line of its own."""
+    if not overrides:
         return agent
-    return f"{agent} ({', '.join(f'{k}={v}' for k, v in sorted(env_overrides.items()))})"
+    return f"{agent} ({', '.join(f'{k}={v}' for k, v in sorted(overrides.items()))})"
 
 
 def load_run(run_dir: str) -> dict:
     with open(os.path.join(run_dir, "config.json")) as f:
         config = json.load(f)
+    run_cfg = config.get("Run", {})
     rows = []
     with open(os.path.join(run_dir, "metrics.jsonl")) as f:
         rows = [json.loads(line) for line in f if line.strip()]
@@ -56,16 +58,35 @@ def load_run(run_dir: str) -> dict:
     return {
         "dir": run_dir,
         "agent": config["AgentConfig"]["execution"],
-        "group": run_group(
-            config["AgentConfig"]["execution"], config.get("Run", {}).get("env_overrides", {})
-        ),
-        "env": config.get("Run", {}).get("env", "?"),
-        "physics": config.get("Run", {}).get("physics"),
+        # Where the run's settings left its preset and its env's defaults; `load_runs` sets
+        # "group" and "shared" from them.
+        "overrides": {**run_cfg.get("agent_overrides", {}), **run_cfg.get("env_overrides", {})},
+        "env": run_cfg.get("env", "?"),
+        "physics": run_cfg.get("physics"),
         "rows": rows,
         "eval": evaluation,
         "eval_summary": summary,
         "eval_other_physics": other,
     }
+
+
+def label_groups(runs: list[dict]) -> dict:
+    """Give each run its "group" (`run_group`): its agent with the overrides that not all of the
+    runs share. The shared ones (e.g. a replay size that every run of a reproduction set to fit
+    the GPU) are a setting of the comparison, not an ablation: they are returned, and stored
+    as each run's "shared", for the figures' titles and the report."""
+    if not runs:
+        return {}
+    encoded = [{k: json.dumps(v, sort_keys=True) for k, v in r["overrides"].items()} for r in runs]
+    shared = {
+        k: v
+        for k, v in runs[0]["overrides"].items()
+        if all(e.get(k) == encoded[0][k] for e in encoded)
+    }
+    for run in runs:
+        own = {k: v for k, v in run["overrides"].items() if k not in shared}
+        run["group"], run["shared"] = run_group(run["agent"], own), shared
+    return shared
 
 
 def load_runs(run_dirs: list[str]) -> list[dict]:
@@ -81,13 +102,14 @@ def load_runs(run_dirs: list[str]) -> list[dict]:
     runs = [r for r in runs if r["rows"]]
     if not runs:
         raise SystemExit("error: none of the runs has logged a chunk")
+    label_groups(runs)
     return runs
 
 
 def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """group (`run_group`) -> (env steps [T], values [seeds, T]) from the per-seed lists of
     `key`."""
-    by_agent = defaultdict(list)
+    by_group = defaultdict(list)
     for run in runs:
         steps = np.array([r["env_steps"] for r in run["rows"]], np.float64)
         seeds = max(len(r.get(key + "/per_seed", [])) for r in run["rows"]) or 1
@@ -95,11 +117,11 @@ def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray
         vals = np.array(
             [r.get(key + "/per_seed", [np.nan] * seeds) for r in run["rows"]], np.float64
         )
-        by_agent[run["group"]].append((steps, vals.T))
+        by_group[run["group"]].append((steps, vals.T))
     out = {}
-    for agent, parts in by_agent.items():
+    for group, parts in by_group.items():
         t = min(len(p[0]) for p in parts)
-        out[agent] = (parts[0][0][:t], np.concatenate([p[1][:, :t] for p in parts], axis=0))
+        out[group] = (parts[0][0][:t], np.concatenate([p[1][:, :t] for p in parts], axis=0))
     return out
 
 
@@ -219,6 +241,8 @@ def main(argv=None):
     out = a.out or os.path.join(a.runs[0], "figures")
     os.makedirs(out, exist_ok=True)
     env = runs[0]["env"]
+    if runs[0]["shared"]:  # settings of every run: named once, in the curves' titles
+        env = run_group(env, runs[0]["shared"])
     plot_curves(
         curves(runs, "train/max_task_potential"),
         "max composite task potential per episode",

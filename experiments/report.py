@@ -2,7 +2,8 @@
 
     python -m experiments.report runs/bring_ball__* runs/door__* --out experiments/RESULTS.md
 
-Per (env, agent; a run with env overrides under its own `plot.run_group` label), over all seeds
+Per (env, agent; a run with overrides that not all runs share under its own `plot.run_group`
+label, `plot.label_groups`), over all seeds
 of all given runs: the final max composite task potential
 (mean ± std over seeds of the last `--last` logged chunks in which episodes ended), env steps
 and training wall-clock until the seed mean first reaches 80 % of the upper bound, the
@@ -188,7 +189,9 @@ def _fmt_steps(t: dict) -> str:
     return ", ".join(f"{a} {'never' if v is None else f'{v:,}'}" for a, v in t.items())
 
 
-def markdown(table, claim_rows, sources: list[str], checks: list[dict] = ()) -> str:
+def markdown(
+    table, claim_rows, sources: list[str], checks: list[dict] = (), shared: dict | None = None
+) -> str:
     lines = [
         "| env | agent | seeds | env steps | final max potential | steps to 80 % | wall-clock to "
         "80 % | partition score (whole episode) | final return | eval max potential |",
@@ -223,6 +226,8 @@ def markdown(table, claim_rows, sources: list[str], checks: list[dict] = ()) -> 
             for c in checks
         ]
     lines += ["", "Runs: " + ", ".join(f"`{os.path.basename(s.rstrip('/'))}`" for s in sources)]
+    if shared:  # overrides common to every run (`plot.label_groups`): not in the agents' labels
+        lines[-1] += "; all with " + ", ".join(f"{k}={v}" for k, v in sorted(shared.items()))
     return "\n".join(lines) + "\n"
 
 
@@ -236,7 +241,7 @@ def main(argv=None) -> str:
     a = p.parse_args(argv)
     runs = load_runs(a.runs)
     table = summarize(runs, a.last)
-    text = markdown(table, claims(table), a.runs, physics_checks(runs))
+    text = markdown(table, claims(table), a.runs, physics_checks(runs), runs[0]["shared"])
     if a.out:
         with open(a.out, "w") as f:
             f.write(text)

@@ -91,7 +91,10 @@ def _sync(name: str) -> None:
 # step sizes and entropy weights (a run stopped by a NaN goes on from its last good checkpoint
 # with, e.g., smaller learning rates or gradient clipping). None of them changes the state's
 # structure: the rates are constants of the update, and the clipping adds an empty state.
+# `Run.agent_overrides` is the record of which AgentConfig fields were given on the command line
+# (for the plots' labels); the fields themselves are compared one by one.
 MAY_CHANGE_ON_RESUME = (
+    "Run.agent_overrides",
     "TrainConfig.total_steps",
     "AgentConfig.actor_lr",
     "AgentConfig.critic_lr",

@@ -130,19 +130,22 @@ def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatc
     run_cfg = json.load(open(os.path.join(run, "config.json")))["Run"]
     assert run_cfg["env_overrides"] == {"episode_length": 30, "speed": 1.0}  # as the env has them
     assert isinstance(run_cfg["env_overrides"]["speed"], float)
+    assert run_cfg["agent_overrides"] == {"batch_size": 8, "buffer_size": 256, "learning_starts": 8}
     assert np.load(os.path.join(run, "eval.npz"))["option"].shape[1] == 30  # [S, T, E]
     evaluate.main([run, "--episodes", "1"])
     assert np.load(os.path.join(run, "eval.npz"))["option"].shape[1] == 30
     with pytest.raises(SystemExit, match=r"Run\.env_overrides"):
         run_main([*argv, "--resume", run, "--env-override", "episode_length=40"], monkeypatch)
-    longer = [a if a != "40" else "80" for a in argv]  # --total-steps 80: one more chunk
+    # --total-steps 80 (one more chunk), without the overrides: taken from the run folder
+    longer = [a if a != "40" else "80" for a in argv[: argv.index("--override")]]
     assert run_main([*longer, "--resume", run], monkeypatch) == run
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert [r["env_steps"] for r in rows] == [40, 80]
-    out = plot.main([run, "--out", str(tmp_path / "figs")])  # the ablation's own label
-    assert "option_use_options-chain_episode_length=30_speed=1.0.png" in os.listdir(out)
+    # Alone, a run's overrides are the figures' setting, not a label of its own (label_groups).
+    out = plot.main([run, "--out", str(tmp_path / "figs")])
+    assert "option_use_options-chain.png" in os.listdir(out)
     with open(os.path.join(out, "max_task_potential.csv")) as f:
-        assert next(f) and next(f).startswith('"options-chain (episode_length=30, speed=1.0)",')
+        assert next(f) and next(f).startswith("options-chain,")
 
 
 def _interrupt_argv(tmp_path) -> list[str]:

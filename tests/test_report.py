@@ -52,20 +52,33 @@ def test_table_numbers():
     assert table["sac"]["steps_to_80"] == 9_000 and table["sac"]["partition"] is None
 
 
-def test_runs_with_env_overrides_are_rows_of_their_own():
-    """An ablation (`--env-override count_xi=0`) is its own row; the claims read the agents'
-    runs without overrides."""
-    from experiments.plot import run_group
+def test_runs_with_overrides_of_their_own_are_rows_of_their_own():
+    """An ablation (`--env-override count_xi=0`) is its own row; an override that every run
+    shares (a replay size set to fit the GPU) is a setting of the comparison, named once; the
+    claims read the agents' runs without overrides of their own."""
+    from experiments.plot import label_groups, run_group
 
-    group = run_group("options-chain", {"count_xi": 0})
-    assert group == "options-chain (count_xi=0)" and run_group("sac", {}) == "sac"
+    assert run_group("options-chain", {"count_xi": 0}) == "options-chain (count_xi=0)"
+    assert run_group("sac", {}) == "sac"
     flat = np.zeros((10, 2))
-    runs = [*_door_runs(), _run("door", "options-chain", flat, flat, 0.1, group=group)]
+    runs = [*_door_runs(), _run("door", "options-chain", flat, flat, 0.1)]
+    for r in runs:
+        r["overrides"] = {"buffer_size": 300000}
+    runs[-1]["overrides"] |= {"count_xi": 0.0, "alpha": [0.1, 0.0, 0.2]}
+    assert label_groups(runs) == {"buffer_size": 300000}
+    group = "options-chain (alpha=[0.1, 0.0, 0.2], count_xi=0.0)"
+    assert [r["group"] for r in runs] == ["options-chain", "option-critic", "sac", group]
     table = report.summarize(runs, last=1)["door"]
     assert table["options-chain"]["final"] == pytest.approx(125.0)
     assert table[group]["final"] == 0.0 and table[group]["partition"] == pytest.approx(0.1)
     verdicts = {c: v for c, v, _ in report.claims(report.summarize(runs, last=1))}
     assert verdicts["door: all agents reach similar asymptotic potential"] == "reproduced"
+    text = report.markdown(report.summarize(runs, 1), [], ["a"], [], runs[0]["shared"])
+    assert "all with buffer_size=300000" in text and f"| door | {group} |" in text
+
+    runs[0]["overrides"] = {}  # one run without it: the others' replay size is theirs alone
+    assert label_groups(runs) == {}
+    assert runs[0]["group"] == "options-chain" and runs[1]["group"] != "option-critic"
 
 
 def test_claim_verdicts_follow_the_numbers():

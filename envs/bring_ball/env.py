@@ -18,7 +18,7 @@ import mujoco
 from mujoco import mjx
 
 from envs import mjx_linesearch, mjx_small_cholesky, mjx_tree_barrier
-from envs.base import Env, State, replace_config
+from envs.base import Env, State, check_count_xi, replace_config
 from envs.bring_ball import options as options_lib
 from envs.bring_ball import task as task_lib
 from envs.bring_ball.contact_check import ContactPairs
@@ -59,8 +59,7 @@ class BringBall(Env):
         self.linesearch, self.matmul_precision = physics.linesearch, physics.matmul_precision
         if cfg.episode_length <= 0 or cfg.num_reset_candidates <= 0:
             raise ValueError(f"episode_length and num_reset_candidates must be positive: {cfg}")
-        if not cfg.count_xi >= 0 or cfg.count_xi == float("inf"):
-            raise ValueError(f"count_xi must be a finite bonus scale >= 0, got {cfg.count_xi}")
+        check_count_xi("BringBall", cfg.count_xi)
         self.config = cfg
 
         self.mj_model = load_model(cfg.physics, cfg.model_dir)

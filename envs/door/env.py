@@ -23,7 +23,7 @@ import numpy as np
 from mujoco import mjx
 
 from envs import mjx_linesearch, mjx_small_cholesky, mjx_tree_barrier
-from envs.base import Env, State, replace_config
+from envs.base import Env, State, check_count_xi, replace_config
 from envs.door import options as options_lib
 from envs.door import osc
 from envs.door import task as task_lib
@@ -62,8 +62,7 @@ class Door(Env):
         self.matmul_precision = physics.matmul_precision
         if cfg.episode_length <= 0 or cfg.init_noise < 0 or cfg.grip_speed < 0:
             raise ValueError(f"episode_length > 0, init_noise >= 0, grip_speed >= 0 needed: {cfg}")
-        if not cfg.count_xi >= 0 or cfg.count_xi == float("inf"):
-            raise ValueError(f"count_xi must be a finite bonus scale >= 0, got {cfg.count_xi}")
+        check_count_xi("Door", cfg.count_xi)
         self.config = cfg
 
         self.mj_model = load_model(cfg.physics, cfg.model_dir, cfg.latch)
