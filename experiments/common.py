@@ -143,10 +143,11 @@ def env_overrides(items) -> dict:
 
 
 def with_saved_overrides(args: Args) -> Args:
-    """A `--resume` without `--override` (or `--env-override`) takes the run's own
-    (`Run.agent_overrides`, `Run.env_overrides`), so that resuming needs no more than the run
-    folder beside the original flags."""
-    if not args.resume or (args.override and args.env_override):
+    """A `--resume` takes the run's own `--override` and `--env-override` items
+    (`Run.agent_overrides`, `Run.env_overrides`), with the ones given now on top: resuming
+    needs no more than the run folder beside the original flags, and a rescue from a NaN needs
+    only what it changes (e.g. `--override actor_lr=1e-5`)."""
+    if not args.resume:
         return args
     try:
         with open(os.path.join(args.resume, "config.json")) as f:
@@ -154,13 +155,15 @@ def with_saved_overrides(args: Args) -> Args:
     except (OSError, ValueError):
         return args  # no readable config: the resume reports what is missing
 
-    def items(d: dict) -> tuple[str, ...]:
-        return tuple(f"{k}={v!r}" for k, v in d.items())
+    def merged(key: str, given: tuple[str, ...]) -> tuple[str, ...]:
+        now = {item.split("=", 1)[0] for item in given}
+        old = tuple(f"{k}={v!r}" for k, v in saved.get(key, {}).items() if k not in now)
+        return old + tuple(given)
 
     return dataclasses.replace(
         args,
-        override=args.override or items(saved.get("agent_overrides", {})),
-        env_override=args.env_override or items(saved.get("env_overrides", {})),
+        override=merged("agent_overrides", args.override),
+        env_override=merged("env_overrides", args.env_override),
     )
 
 

@@ -4,12 +4,12 @@
         --out figures/bring_ball
 
 - max composite task potential over training, mean ± std over seeds, one line per agent
-  (and per env-override variant) (Figs. 4.2, 4.7): `max_task_potential.png/.csv`;
+  (and per ablation: `label_groups`) (Figs. 4.2, 4.7): `max_task_potential.png/.csv`;
 - the running episodes' max task potential so far, at each logged chunk (no thesis figure: it
   shows progress before the first 500-step episode ends): `running_max_task_potential.png/.csv`;
 - return over training of the options agents (Figs. 4.3, 4.8): `episode_return.png/.csv`;
 - option in use and composite task potential over a test episode (Figs. 4.4, 4.9):
-  `option_use_<group>.png/.csv` (the agent, with a run's env overrides: `run_group`), from the
+  `option_use_<group>.png/.csv` (the agent, with the overrides of its own: `run_group`), from the
   run's `eval.npz`; under it (no thesis figure) the β
   of the option in use and the switch gain at each step, Q(s', ω') − Q(s', ω) for the chain and
   V_Ω(s') − Q(s', ω) for option-critic: terminating pays where the gain is positive.

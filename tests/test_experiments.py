@@ -58,9 +58,10 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
             [*common, "--total-steps", "160", "--resume", run, "--override", "gamma=0.9"],
             monkeypatch,
         )
-    # ... with a longer horizon and smaller rates (e.g. after a NaN): goes on from the last
-    # checkpoint.
-    resumed = [*common, "critic_lr=3e-4", "max_grad_norm=10.0", "--total-steps", "320"]
+    # ... with a longer horizon and smaller rates (e.g. after a NaN), giving only what changes
+    # (the run's own overrides come from its folder): goes on from the last checkpoint.
+    resumed = [*common[: common.index("--override")], "--override", "critic_lr=3e-4"]
+    resumed += ["max_grad_norm=10.0", "--total-steps", "320"]
     assert run_main([*resumed, "--resume", run], monkeypatch) == run
     assert json.load(open(os.path.join(run, "config.json")))["AgentConfig"]["critic_lr"] == 3e-4
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
