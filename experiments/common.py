@@ -73,12 +73,14 @@ class Args:
     (eval_episode.mp4, or .gif without ffmpeg); MuJoCo tasks render with MUJOCO_GL=osmesa (CPU)
     or egl (GPU)"""
     override: tuple[str, ...] = ()
-    """agent config overrides, e.g. --override batch_size=512 alpha=0.01"""
+    """agent config overrides, e.g. --override batch_size=512 alpha=0.01 max_grad_norm=inf;
+    recorded in the run's config (the plots' labels), and `--resume` takes them, with the ones
+    given then on top (of which only the rates, α, κ and max_grad_norm may differ)"""
     env_override: tuple[str, ...] = ()
     """env config overrides, e.g. --env-override latch=True count_xi=0 (the door's fields:
     envs.door.env.DoorConfig; bring_ball's: envs.bring_ball.env.BringBallConfig); recorded in
-    the run's config, so evaluation rebuilds the same env and `--resume` takes them where this
-    flag is not given (other values are refused)"""
+    the run's config, so evaluation rebuilds the same env and `--resume` takes them (other
+    values are refused)"""
     tensorboard: bool = True
     compile_cache: str = "default"
     """folder of JAX's persistent compilation cache, so that a second run or a resume of the same
@@ -115,6 +117,11 @@ def _finite(x: float, spec: str, otherwise: str = "-") -> str:
     return format(x, spec) if np.isfinite(x) else otherwise
 
 
+def _float_word(v: str):
+    """`inf`, `-inf` and `nan` (no Python literals) as floats; other words stay strings."""
+    return float(v) if v.strip().lower().lstrip("+-") in ("inf", "infinity", "nan") else v
+
+
 def parse_overrides(items) -> dict:
     out = {}
     for item in items:
@@ -126,7 +133,7 @@ def parse_overrides(items) -> dict:
         try:
             out[k] = ast.literal_eval(v)
         except (ValueError, SyntaxError):
-            out[k] = v
+            out[k] = _float_word(v)
         if isinstance(out[k], list):  # alpha=[1e-4,0,1e-3] means the tuple
             out[k] = tuple(out[k])
     return out
@@ -165,6 +172,17 @@ def with_saved_overrides(args: Args) -> Args:
         override=merged("agent_overrides", args.override),
         env_override=merged("env_overrides", args.env_override),
     )
+
+
+def _started_overrides(config_json: str, saved: dict) -> str:
+    """The resumed run's config with the `Run.agent_overrides` it was started with: the record
+    names the experiment (the plots' labels), while what a rescue changed (e.g. a smaller
+    `actor_lr`) is in its AgentConfig."""
+    now = json.loads(config_json)
+    now["Run"].pop("agent_overrides", None)
+    if "agent_overrides" in saved.get("Run", {}):
+        now["Run"]["agent_overrides"] = saved["Run"]["agent_overrides"]
+    return json.dumps(now, indent=2, sort_keys=True)
 
 
 def build(env_name: str, args: Args):
@@ -210,8 +228,8 @@ def build(env_name: str, args: Args):
         "devices": learner.num_shards,
     }
     # Only where given, so that runs written before these were recorded still resume; as the
-    # configs hold them (an integer given for a float field is a float there). The plots and
-    # the report label a run by them (`experiments.plot.run_group`).
+    # configs hold them (an integer given for a float field is a float there).
+    # The plots and the report label a run by them (`experiments.plot.label_groups`).
     if agent_cfg:
         run_cfg["agent_overrides"] = {k: getattr(agent, k) for k in agent_cfg}
     if env_cfg:
@@ -298,6 +316,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             raise SystemExit(
                 f"error: {run_dir!r} was written by another config (differs in: {', '.join(diff)})"
             )
+        config_json = _started_overrides(config_json, saved)
     else:
         stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(_agreed(int(time.time()))))
         run_dir = os.path.join(args.out, f"{env_name}__{args.agent}__{args.seed}__{stamp}")

@@ -70,23 +70,29 @@ def load_run(run_dir: str) -> dict:
     }
 
 
-def label_groups(runs: list[dict]) -> dict:
-    """Give each run its "group" (`run_group`): its agent with the overrides that not all of the
-    runs share. The shared ones (e.g. a replay size that every run of a reproduction set to fit
-    the GPU) are a setting of the comparison, not an ablation: they are returned, and stored
-    as each run's "shared", for the figures' titles and the report."""
-    if not runs:
-        return {}
-    encoded = [{k: json.dumps(v, sort_keys=True) for k, v in r["overrides"].items()} for r in runs]
-    shared = {
-        k: v
-        for k, v in runs[0]["overrides"].items()
-        if all(e.get(k) == encoded[0][k] for e in encoded)
-    }
-    for run in runs:
-        own = {k: v for k, v in run["overrides"].items() if k not in shared}
-        run["group"], run["shared"] = run_group(run["agent"], own), shared
-    return shared
+def label_groups(runs: list[dict]) -> dict[str, dict]:
+    """Give each run its "group" (`run_group`): its agent with the overrides that not all runs
+    of its env share. The shared ones (e.g. a replay size that every run of a reproduction set
+    to fit the GPU) are a setting of the comparison, not an ablation: stored as each run's
+    "shared" (for the figures' titles and the report) and returned per env."""
+    shared_by_env = {}
+    for env in dict.fromkeys(r["env"] for r in runs):
+        env_runs = [r for r in runs if r["env"] == env]
+        first = env_runs[0]["overrides"]
+        # Compared as values (1 == 1.0, [16] == [16]), as JSON gave them back.
+        shared = {
+            k: v
+            for k, v in first.items()
+            if all(r["overrides"].get(k, _NONE) == v for r in env_runs)
+        }
+        for run in env_runs:
+            own = {k: v for k, v in run["overrides"].items() if k not in shared}
+            run["group"], run["shared"] = run_group(run["agent"], own), shared
+        shared_by_env[env] = shared
+    return shared_by_env
+
+
+_NONE = object()  # an override a run does not have
 
 
 def load_runs(run_dirs: list[str]) -> list[dict]:
@@ -241,12 +247,12 @@ def main(argv=None):
     out = a.out or os.path.join(a.runs[0], "figures")
     os.makedirs(out, exist_ok=True)
     env = runs[0]["env"]
-    if runs[0]["shared"]:  # settings of every run: named once, in the curves' titles
-        env = run_group(env, runs[0]["shared"])
+    # The settings every run shares, named once in the titles: `label_groups`.
+    setting = run_group(env, runs[0]["shared"])
     plot_curves(
         curves(runs, "train/max_task_potential"),
         "max composite task potential per episode",
-        f"{env}: max task potential (mean ± std over seeds)",
+        f"{setting}: max task potential (mean ± std over seeds)",
         os.path.join(out, "max_task_potential"),
         a.smoothing,
         hline=UPPER_BOUND.get(env),
@@ -255,7 +261,7 @@ def main(argv=None):
         plot_curves(
             curves(runs, "train/running_max_task_potential"),
             "max composite task potential so far",
-            f"{env}: running episodes' max task potential",
+            f"{setting}: running episodes' max task potential",
             os.path.join(out, "running_max_task_potential"),
             1,
             hline=UPPER_BOUND.get(env),
@@ -265,7 +271,7 @@ def main(argv=None):
         plot_curves(
             curves(options_runs, "train/episode_return"),
             "episode return (Def. 7)",
-            f"{env}: return of the options agents",
+            f"{setting}: return of the options agents",
             os.path.join(out, "episode_return"),
             a.smoothing,
         )

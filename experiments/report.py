@@ -190,7 +190,11 @@ def _fmt_steps(t: dict) -> str:
 
 
 def markdown(
-    table, claim_rows, sources: list[str], checks: list[dict] = (), shared: dict | None = None
+    table,
+    claim_rows,
+    sources: list[str],
+    checks: list[dict] = (),
+    shared: dict[str, dict] | None = None,
 ) -> str:
     lines = [
         "| env | agent | seeds | env steps | final max potential | steps to 80 % | wall-clock to "
@@ -226,8 +230,10 @@ def markdown(
             for c in checks
         ]
     lines += ["", "Runs: " + ", ".join(f"`{os.path.basename(s.rstrip('/'))}`" for s in sources)]
-    if shared:  # overrides common to every run (`plot.label_groups`): not in the agents' labels
-        lines[-1] += "; all with " + ", ".join(f"{k}={v}" for k, v in sorted(shared.items()))
+    for env, common in sorted((shared or {}).items()):
+        if common:  # overrides every run of the env has (`plot.label_groups`): not in labels
+            settings = ", ".join(f"{k}={v}" for k, v in sorted(common.items()))
+            lines[-1] += f"; every {env} run with {settings}"
     return "\n".join(lines) + "\n"
 
 
@@ -241,7 +247,8 @@ def main(argv=None) -> str:
     a = p.parse_args(argv)
     runs = load_runs(a.runs)
     table = summarize(runs, a.last)
-    text = markdown(table, claims(table), a.runs, physics_checks(runs), runs[0]["shared"])
+    shared = {r["env"]: r["shared"] for r in runs}
+    text = markdown(table, claims(table), a.runs, physics_checks(runs), shared)
     if a.out:
         with open(a.out, "w") as f:
             f.write(text)

@@ -1,5 +1,6 @@
 """The experiment commands end to end on the toy task: train, resume, evaluate with video, plot."""
 
+import glob
 import json
 import os
 import sys
@@ -63,7 +64,11 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     resumed = [*common[: common.index("--override")], "--override", "critic_lr=3e-4"]
     resumed += ["max_grad_norm=10.0", "--total-steps", "320"]
     assert run_main([*resumed, "--resume", run], monkeypatch) == run
-    assert json.load(open(os.path.join(run, "config.json")))["AgentConfig"]["critic_lr"] == 3e-4
+    config = json.load(open(os.path.join(run, "config.json")))
+    assert config["AgentConfig"]["critic_lr"] == 3e-4
+    # The record of the overrides names the experiment as started (the plots' labels).
+    assert "critic_lr" not in config["Run"]["agent_overrides"]
+    assert config["Run"]["agent_overrides"]["batch_size"] == 8
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert [r["env_steps"] for r in rows] == [80, 160, 240, 320]
     kept = sorted(os.listdir(os.path.join(run, "checkpoints")))
@@ -104,6 +109,17 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     assert rows[2]["perf/train_s"] > rows[1]["perf/train_s"]  # resumed runs keep counting
 
 
+def test_override_values_parse_as_python_literals_and_float_words():
+    """What `--override` items become; `inf` (which `repr` writes and a resume reads back from a
+    run's recorded overrides) is a float, not the string 'inf'."""
+    from experiments.common import parse_overrides
+
+    items = ["max_grad_norm=inf", "lr=-Infinity", "alpha=[0.1, 0]", "name=relu", "n=3"]
+    got = parse_overrides(items)
+    assert got["max_grad_norm"] == float("inf") and got["lr"] == -float("inf")
+    assert got["alpha"] == (0.1, 0) and got["name"] == "relu" and got["n"] == 3
+
+
 def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
     """--time-limit ends training after the chunk that crosses it, checkpointed and evaluated."""
     argv = ["--num-envs", "4", "--chunk-steps", "10", "--total-steps", "400"]
@@ -142,6 +158,16 @@ def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatc
     assert run_main([*longer, "--resume", run], monkeypatch) == run
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert [r["env_steps"] for r in rows] == [40, 80]
+    # A run folder from before the agent overrides were recorded resumes with them given.
+    for path in [os.path.join(run, "config.json"), *glob.glob(f"{run}/checkpoints/*/meta.json")]:
+        with open(path) as f:
+            saved = json.load(f)
+        (saved["config"] if "config" in saved else saved)["Run"].pop("agent_overrides")
+        with open(path, "w") as f:
+            json.dump(saved, f)
+    again = [a if a != "40" else "120" for a in argv]  # --total-steps 120, overrides given
+    assert run_main([*again, "--resume", run], monkeypatch) == run
+    assert "agent_overrides" not in json.load(open(os.path.join(run, "config.json")))["Run"]
     # Alone, a run's overrides are the figures' setting, not a label of its own (label_groups).
     out = plot.main([run, "--out", str(tmp_path / "figs")])
     assert "option_use_options-chain.png" in os.listdir(out)

@@ -100,3 +100,10 @@ def test_unknown_preset_and_override_names_are_refused():
         preset("door", "huge", "sac")
     with pytest.raises(ValueError, match=r"unknown agent settings \['batchsize'\]"):
         preset("bring_ball", "thesis", "sac", batchsize=512)
+
+
+def test_an_integer_for_a_float_setting_is_that_float():
+    """`--override gamma=1` gives the float the config holds (and records), as `gamma=1.0`."""
+    agent = preset("door", "thesis", "sac", gamma=1, batch_size=64)
+    assert isinstance(agent.gamma, float) and agent.gamma == 1.0
+    assert isinstance(agent.batch_size, int)

@@ -62,23 +62,31 @@ def test_runs_with_overrides_of_their_own_are_rows_of_their_own():
     assert run_group("sac", {}) == "sac"
     flat = np.zeros((10, 2))
     runs = [*_door_runs(), _run("door", "options-chain", flat, flat, 0.1)]
-    for r in runs:
-        r["overrides"] = {"buffer_size": 300000}
-    runs[-1]["overrides"] |= {"count_xi": 0.0, "alpha": [0.1, 0.0, 0.2]}
-    assert label_groups(runs) == {"buffer_size": 300000}
+    runs.append(_run("bring_ball", "sac", flat, flat, None))  # another env, without them
+    for r in runs[:-1]:
+        r["overrides"] = {"buffer_size": 300000, "gamma": 1}
+    runs[-1]["overrides"] = {}
+    runs[2]["overrides"]["gamma"] = 1.0  # the same value
+    runs[3]["overrides"] |= {"count_xi": 0.0, "alpha": [0.1, 0.0, 0.2]}
+    shared = {"buffer_size": 300000, "gamma": 1}
+    assert label_groups(runs) == {"door": shared, "bring_ball": {}}
     group = "options-chain (alpha=[0.1, 0.0, 0.2], count_xi=0.0)"
-    assert [r["group"] for r in runs] == ["options-chain", "option-critic", "sac", group]
+    assert [r["group"] for r in runs] == ["options-chain", "option-critic", "sac", group, "sac"]
     table = report.summarize(runs, last=1)["door"]
     assert table["options-chain"]["final"] == pytest.approx(125.0)
     assert table[group]["final"] == 0.0 and table[group]["partition"] == pytest.approx(0.1)
     verdicts = {c: v for c, v, _ in report.claims(report.summarize(runs, last=1))}
     assert verdicts["door: all agents reach similar asymptotic potential"] == "reproduced"
-    text = report.markdown(report.summarize(runs, 1), [], ["a"], [], runs[0]["shared"])
-    assert "all with buffer_size=300000" in text and f"| door | {group} |" in text
+    shared_by_env = {r["env"]: r["shared"] for r in runs}
+    text = report.markdown(report.summarize(runs, 1), [], ["a"], [], shared_by_env)
+    assert "every door run with buffer_size=300000, gamma=1" in text
+    assert "every bring_ball run" not in text and f"| door | {group} |" in text
 
-    runs[0]["overrides"] = {}  # one run without it: the others' replay size is theirs alone
-    assert label_groups(runs) == {}
-    assert runs[0]["group"] == "options-chain" and runs[1]["group"] != "option-critic"
+    runs[0]["overrides"] = {}  # one run without them: the others' settings are theirs alone
+    assert label_groups(runs)["door"] == {}
+    own = "(buffer_size=300000, gamma=1"
+    groups = ["options-chain", f"option-critic {own})", f"sac {own}.0)"]
+    assert [r["group"] for r in runs[:3]] == groups
 
 
 def test_claim_verdicts_follow_the_numbers():
