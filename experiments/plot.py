@@ -70,6 +70,9 @@ def load_run(run_dir: str) -> dict:
     }
 
 
+_NONE = object()  # an override a run does not have
+
+
 def label_groups(runs: list[dict]) -> dict[str, dict]:
     """Give each run its "group" (`run_group`): its agent with the overrides that not all runs
     of its env share. The shared ones (e.g. a replay size that every run of a reproduction set
@@ -90,9 +93,6 @@ def label_groups(runs: list[dict]) -> dict[str, dict]:
             run["group"], run["shared"] = run_group(run["agent"], own), shared
         shared_by_env[env] = shared
     return shared_by_env
-
-
-_NONE = object()  # an override a run does not have
 
 
 def load_runs(run_dirs: list[str]) -> list[dict]:

@@ -39,7 +39,9 @@ def _is_num(x) -> bool:
 
 def _check_types(obj) -> None:
     """Integers where the field is an int, numbers where it is a float (an override such as
-    `buffer_size=1e5` or `gamma='0.9'` fails here, by name, instead of deep inside jit)."""
+    `buffer_size=1e5` or `gamma='0.9'` fails here, by name, instead of deep inside jit); an
+    integer given for a float field (`gamma=1`) becomes that float, so the config (and the
+    record of a run's overrides) holds one value for it."""
     for f in dataclasses.fields(obj):
         v, name = getattr(obj, f.name), f"{type(obj).__name__}.{f.name}"
         if f.type == "int":
@@ -51,6 +53,8 @@ def _check_types(obj) -> None:
             kind = "a number or a tuple of numbers (one per option)"
         elif f.type in ("float", "float | None"):
             ok, kind = _is_num(v) or (v is None and f.type != "float"), "a number"
+            if _is_int(v):
+                object.__setattr__(obj, f.name, float(v))  # frozen: set once, in __post_init__
         elif f.type == "str":
             ok, kind = isinstance(v, str), "a string"
         else:

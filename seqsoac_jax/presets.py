@@ -169,12 +169,4 @@ def preset(env_name: str, name: str, execution: str, **overrides) -> AgentConfig
     unknown = sorted(set(overrides) - fields)
     if unknown:
         raise ValueError(f"unknown agent settings {unknown}; valid: {sorted(fields)}")
-    base = factory(execution)
-    # An integer given for a float setting (gamma=1 on a command line) is that float.
-    overrides = {
-        k: float(v)
-        if isinstance(getattr(base, k), float) and isinstance(v, int) and not isinstance(v, bool)
-        else v
-        for k, v in overrides.items()
-    }
-    return dataclasses.replace(base, **overrides)
+    return dataclasses.replace(factory(execution), **overrides)
