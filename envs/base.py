@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import numbers
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -32,6 +31,7 @@ import numpy as np
 from flax import struct
 
 from seqsoac_jax.tasks import FeatureBins, SequentialTask
+from seqsoac_jax.typed_fields import checked
 
 
 @struct.dataclass
@@ -89,34 +89,6 @@ def option_specs(
     )
 
 
-_FIELD_TYPES = {
-    "bool": (bool,),
-    "int": (numbers.Integral,),
-    "float": (numbers.Real,),
-    "str": (str,),
-}
-
-
-def _typed(env_name: str, field: dataclasses.Field, value: Any) -> Any:
-    """`value` checked against the field's annotation (bool, int, float, str, optionally
-    `| None`): a CLI's `latch=false` or `count_xi=high` is refused by name instead of passing as
-    a truthy string; an integer given for a float field becomes a float."""
-    spec = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
-    names = [t.strip() for t in str(spec).split("|")]
-    if value is None and "None" in names:
-        return value
-    allowed = tuple(t for n in names for t in _FIELD_TYPES.get(n, ()))
-    if not allowed:  # an annotation this check does not know
-        return value
-    if (isinstance(value, bool) and bool not in allowed) or not isinstance(value, allowed):
-        raise ValueError(
-            f"{env_name} setting {field.name} must be {' or '.join(names)}, got {value!r}"
-        )
-    if "float" in names and not isinstance(value, bool):
-        return float(value)
-    return value
-
-
 def check_count_xi(env_name: str, xi: float) -> None:
     """ξ of the count bonus (Eq. 2.16) scales a reward: it must be finite and >= 0."""
     if not xi >= 0 or xi == float("inf"):
@@ -125,12 +97,13 @@ def check_count_xi(env_name: str, xi: float) -> None:
 
 def replace_config(base: Any, overrides: Mapping[str, Any], env_name: str) -> Any:
     """`dataclasses.replace(base, **overrides)`, refusing unknown fields by name and values of
-    the wrong type (`_typed`)."""
+    the wrong type (`typed_fields.checked`: a CLI's `latch=false` or `count_xi=high` is refused by
+    name instead of passing as a truthy string)."""
     fields = {f.name: f for f in dataclasses.fields(base)}
     unknown = sorted(set(overrides) - set(fields))
     if unknown:
         raise ValueError(f"unknown {env_name} settings {unknown}; valid: {sorted(fields)}")
-    typed = {k: _typed(env_name, fields[k], v) for k, v in overrides.items()}
+    typed = {k: checked(f"{env_name} setting {k}", fields[k], v) for k, v in overrides.items()}
     return dataclasses.replace(base, **typed)
 
 

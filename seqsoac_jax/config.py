@@ -14,6 +14,8 @@ import json
 import math
 from collections.abc import Sequence
 
+from seqsoac_jax.typed_fields import checked
+
 EXECUTION_MODELS = ("options-chain", "option-critic", "sac")
 
 PerOption = float | tuple[float, ...]
@@ -29,38 +31,14 @@ def per_option(value: PerOption, num_options: int, name: str) -> tuple[float, ..
     return value
 
 
-def _is_int(x) -> bool:
-    return isinstance(x, int) and not isinstance(x, bool)
-
-
-def _is_num(x) -> bool:
-    return _is_int(x) or isinstance(x, float)
-
-
 def _check_types(obj) -> None:
-    """Integers where the field is an int, numbers where it is a float (an override such as
-    `buffer_size=1e5` or `gamma='0.9'` fails here, by name, instead of deep inside jit); an
-    integer given for a float field (`gamma=1`) becomes that float, so the config (and the
-    record of a run's overrides) holds one value for it."""
+    """Each field's value against its annotation (`typed_fields.checked`), an integer for a
+    float field stored as that float (the config is frozen: set once, in __post_init__)."""
     for f in dataclasses.fields(obj):
-        v, name = getattr(obj, f.name), f"{type(obj).__name__}.{f.name}"
-        if f.type == "int":
-            ok, kind = _is_int(v), "an integer"
-        elif f.type == "tuple[int, ...]":
-            ok, kind = isinstance(v, tuple) and all(map(_is_int, v)), "a tuple of integers"
-        elif f.type == "PerOption":
-            ok = _is_num(v) or (isinstance(v, tuple) and all(map(_is_num, v)))
-            kind = "a number or a tuple of numbers (one per option)"
-        elif f.type in ("float", "float | None"):
-            ok, kind = _is_num(v) or (v is None and f.type != "float"), "a number"
-            if _is_int(v):
-                object.__setattr__(obj, f.name, float(v))  # frozen: set once, in __post_init__
-        elif f.type == "str":
-            ok, kind = isinstance(v, str), "a string"
-        else:
-            continue
-        if not ok:
-            raise ValueError(f"{name} must be {kind}, got {v!r}")
+        v = getattr(obj, f.name)
+        typed = checked(f"{type(obj).__name__}.{f.name}", f, v)
+        if typed is not v:
+            object.__setattr__(obj, f.name, typed)
 
 
 def _check_positive(obj, names: Sequence[str], allow_zero: bool = False):

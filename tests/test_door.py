@@ -352,7 +352,7 @@ def test_spec(batched):
         Door(nope=1)
     with pytest.raises(ValueError, match="count_xi must be a finite bonus scale >= 0"):
         Door(count_xi=-1.0)  # refused before the model is composed
-    with pytest.raises(ValueError, match="Door setting latch must be bool, got 'false'"):
+    with pytest.raises(ValueError, match="Door setting latch must be a boolean, got 'false'"):
         Door(latch="false")  # a CLI's `--env-override latch=false` is not a truthy string
 
 

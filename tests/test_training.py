@@ -135,9 +135,12 @@ def test_resume_gives_the_same_run(tmp_path):
         (Args(env_override=("speeed=0.2",)), r"unknown Switches settings \['speeed'\]"),
         (Args(env_override=("speed=-1",)), "SwitchesConfig.speed must be positive"),
         (Args(env_override=("physics=fast",)), "physics is --physics, not an --env-override"),
-        (Args(env_override=("speed=fast",)), "Switches setting speed must be float, got 'fast'"),
-        (Args(env_override=("episode_length=True",)), "episode_length must be int, got True"),
-        (Args(env_override=("episode_length=8.5",)), "episode_length must be int, got 8.5"),
+        (Args(env_override=("speed=fast",)), "Switches setting speed must be a number, got 'fast'"),
+        (
+            Args(env_override=("episode_length=True",)),
+            "episode_length must be an integer, got True",
+        ),
+        (Args(env_override=("episode_length=8.5",)), "episode_length must be an integer, got 8.5"),
     ],
 )
 def test_bad_input_is_one_clear_error(args, message):
