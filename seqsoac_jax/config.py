@@ -32,8 +32,9 @@ def per_option(value: PerOption, num_options: int, name: str) -> tuple[float, ..
 
 
 def _check_types(obj) -> None:
-    """Each field's value against its annotation (`typed_fields.checked`), an integer for a
-    float field stored as that float (the config is frozen: set once, in __post_init__)."""
+    """Each field's value against its annotation (`typed_fields.checked`), stored as the Python
+    value it checks as (an integer for a float field as that float; the config is frozen: set
+    once, in __post_init__)."""
     for f in dataclasses.fields(obj):
         v = getattr(obj, f.name)
         typed = checked(f"{type(obj).__name__}.{f.name}", f, v)

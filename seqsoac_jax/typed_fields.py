@@ -4,7 +4,7 @@ Overrides reach the configs as Python literals parsed from the command line, so 
 `gamma='0.9'` or `latch=false` would otherwise pass construction and fail deep inside jit (or,
 for a string where a bool belongs, silently count as true). `checked` refuses them by the field's
 name; an integer given for a float field becomes that float, so a config (and a run's record of
-its overrides) holds one value for it.
+its overrides) holds one value for it, and a numpy scalar becomes the Python number it is.
 """
 
 from __future__ import annotations
@@ -26,26 +26,31 @@ def _is_num_or_tuple(x: Any) -> bool:
     return _is_num(x) or (isinstance(x, tuple) and all(map(_is_num, x)))
 
 
-# annotation -> (test, what the field must be, conversion of a value that passes)
+def _per_option(x: Any) -> float | tuple[float, ...]:
+    return tuple(map(float, x)) if isinstance(x, tuple) else float(x)
+
+
+# annotation -> (test, what the field must be, the value a passing one is stored as: Python's own
+# int and float, so that a numpy scalar from a sweep is stored, and written to JSON, as a number)
 _KINDS = {
-    "bool": (lambda x: isinstance(x, bool), "a boolean", None),
-    "int": (_is_int, "an integer", None),
+    "bool": (lambda x: isinstance(x, bool), "a boolean", bool),
+    "int": (_is_int, "an integer", int),
     "float": (_is_num, "a number", float),
-    "str": (lambda x: isinstance(x, str), "a string", None),
+    "str": (lambda x: isinstance(x, str), "a string", str),
     "tuple[int, ...]": (
         lambda x: isinstance(x, tuple) and all(map(_is_int, x)),
         "a tuple of integers",
-        None,
+        lambda x: tuple(map(int, x)),
     ),
     # `seqsoac_jax.config.PerOption`: one value for every option, or one per option.
-    "PerOption": (_is_num_or_tuple, "a number or a tuple of numbers (one per option)", None),
+    "PerOption": (_is_num_or_tuple, "a number or a tuple of numbers (one per option)", _per_option),
 }
 
 
 def checked(label: str, field: dataclasses.Field, value: Any) -> Any:
-    """`value` for `field` (annotated as one of `_KINDS`, optionally `| None`), converted where
-    the field is a float; a ValueError naming `label` ("AgentConfig.gamma", "Door setting latch")
-    for a value of another type. A field of an annotation not known here is not checked."""
+    """`value` for `field` (annotated as one of `_KINDS`, optionally `| None`) as a Python int,
+    float, tuple of them, bool or str; a ValueError naming `label` ("AgentConfig.gamma", "Door
+    setting latch") for a value of another type. Fields of other annotations are not checked."""
     spec = field.type if isinstance(field.type, str) else getattr(field.type, "__name__", "")
     names = [n.strip() for n in str(spec).split("|")]
     optional = "None" in names
@@ -57,4 +62,4 @@ def checked(label: str, field: dataclasses.Field, value: Any) -> Any:
     test, kind, convert = _KINDS[names[0]]
     if not test(value):
         raise ValueError(f"{label} must be {kind}{' or None' if optional else ''}, got {value!r}")
-    return convert(value) if convert else value
+    return convert(value)

@@ -2,9 +2,12 @@
 and `gpu` presets change only what they say they change."""
 
 import dataclasses
+import json
 
+import numpy as np
 import pytest
 
+from seqsoac_jax.config import to_json
 from seqsoac_jax.presets import preset
 
 # Tables 4.5-4.9 (bring_ball) and 4.14-4.18 (door), per option in chain order; γ from Sections
@@ -107,3 +110,9 @@ def test_an_integer_for_a_float_setting_is_that_float():
     agent = preset("door", "thesis", "sac", gamma=1, batch_size=64)
     assert isinstance(agent.gamma, float) and agent.gamma == 1.0
     assert isinstance(agent.batch_size, int)
+    # A numpy scalar (a sweep's np.arange) is a number like any other; a bool is not one.
+    from_numpy = preset("door", "thesis", "sac", batch_size=np.int64(64), tau=np.float32(0.25))
+    assert type(from_numpy.batch_size) is int and type(from_numpy.tau) is float
+    assert json.loads(to_json(from_numpy))["AgentConfig"]["batch_size"] == 64
+    with pytest.raises(ValueError, match=r"AgentConfig\.batch_size must be an integer, got True"):
+        preset("door", "thesis", "sac", batch_size=True)
