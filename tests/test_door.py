@@ -29,7 +29,7 @@ from envs.door.model import (
     set_door_pose,
     set_door_pose_mujoco,
 )
-from envs.door.scripted import held_grip_angles
+from envs.door.scripted import held_grip_angles, pull_rewards
 from envs.door.scripted import run as run_opener
 from envs.door.task import GRASP_CLOSED_BELOW, THESIS_GRASP_CLOSED_BELOW
 from envs.small_linalg import spd_inverse
@@ -300,6 +300,19 @@ def test_scripted_opener_opens_the_door(cpu, opened):
     assert values[:, 1].max() == 1.0  # g_grasp fires
     assert values[1:, 1][np.array(phases) == "approach"].max() == 0.0
     assert values[:, 2].max() > 90.0  # the door swung open
+
+
+def test_pull_rewards_split_def7_and_the_script_holds_the_bar_while_pulling(cpu, opened):
+    """`pull_rewards` splits the pull option's Def. 7 reward into R_pull and the charges; the
+    script's pull phase holds the grasp from its first held step until one drop (at the door's
+    limit, where the drop costs all of Φ_pull), so what a pull option as good as the script can
+    expect is positive."""
+    _, values, phases = opened
+    r = pull_rewards(cpu.task, values, phases, gamma=0.95)
+    assert r["total"] == pytest.approx(r["own"] + r["grasp_charge"] + r["reach_charge"], abs=1e-3)
+    assert r["held"] >= 10 and r["own"] > 50.0
+    assert r["drops"] <= 1 and r["rises"] == 0
+    assert r["return"] > 0.0
 
 
 @pytest.fixture(scope="module")

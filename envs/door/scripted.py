@@ -168,9 +168,48 @@ def held_grip_angles(cpu, poses, steps: int = 150) -> np.ndarray:
     return np.array(angles)
 
 
+def pull_rewards(task, values, phases, gamma: float) -> dict:
+    """Def. 7's rewards to the pull option over the opener's pull phase, from `run`'s stage
+    values: what a pull option as good as the script may expect, to hold a learnt pull critic's
+    values against. "own" is R_pull summed, "grasp_charge" and "reach_charge" the losses of the
+    other subtasks charged to pull (a grasp lost at Φ_pull costs Φ_pull), "drops" / "rises" the
+    g_grasp changes, and "return" pull's discounted Def. 7 return from its first held step (NaN
+    if the gate never held in the pull phase)."""
+    import jax
+    import jax.numpy as jnp
+
+    from seqsoac_jax.tasks.stages import all_option_rewards
+
+    v = jnp.asarray(values)
+    rewards = np.asarray(jax.vmap(task.subtask_rewards_from_values)(v[:-1], v[1:]))
+    k = {name: i for i, name in enumerate(task.names)}
+    pull_reward = np.asarray(all_option_rewards(jnp.asarray(rewards)))[:, k["pull"]]
+    in_pull = np.array(phases) == "pull"
+    held = np.asarray(values)[:, k["grasp"]] > 0.5
+    first = np.flatnonzero(in_pull & held[:-1])
+    if len(first):
+        r = pull_reward[first[0] :][in_pull[first[0] :]]
+        ret = float(np.sum(r * gamma ** np.arange(len(r))))
+    else:
+        ret = float("nan")
+    charge = np.minimum(rewards[in_pull], 0.0)
+    return {
+        "pull_steps": int(in_pull.sum()),
+        "held": int(held[:-1][in_pull].sum()),
+        "own": float(rewards[in_pull, k["pull"]].sum()),
+        "grasp_charge": float(charge[:, k["grasp"]].sum()),
+        "reach_charge": float(charge[:, k["reach"]].sum()),
+        "drops": int((held[:-1] & ~held[1:])[in_pull].sum()),
+        "rises": int((~held[:-1] & held[1:])[in_pull].sum()),
+        "return": ret,
+        "total": float(pull_reward[in_pull].sum()),
+    }
+
+
 def main(argv=None):
     """`python -m envs.door.scripted --poses 16`: how often each "closed below" threshold of
-    g_grasp holds while the scripted opener pulls the door with the bar between its fingers."""
+    g_grasp holds while the scripted opener pulls the door with the bar between its fingers;
+    with `--pull-rewards`, what Def. 7 pays the pull option for the opener's pull phase."""
     import argparse
 
     import jax
@@ -189,10 +228,28 @@ def main(argv=None):
         help="the finger links collide as robosuite's meshes, not the fitted capsules "
         "(composed from robosuite's assets, so no --model-dir)",
     )
+    p.add_argument(
+        "--pull-rewards",
+        action="store_true",
+        help="Def. 7's rewards to the pull option over the opener's pull phase, per door pose",
+    )
+    p.add_argument("--gamma", type=float, default=0.95, help="discount of --pull-rewards' return")
     a = p.parse_args(argv)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.poses)
     poses = [tuple(np.asarray(x) for x in sample_door_pose(ResetConfig(), k)) for k in keys]
     cpu = CpuDoor(model_dir=None if a.mesh_fingers else a.model_dir, mesh_fingers=a.mesh_fingers)
+    if a.pull_rewards:
+        cols = ("pull_steps", "held", "drops", "rises", "own", "grasp_charge", "reach_charge")
+        print(" ".join(f"{c:>12}" for c in (*cols, "return")))
+        rows = []
+        for pos, quat in poses:
+            _, values, phases = run(cpu, pos, quat, steps=150)
+            rows.append(pull_rewards(cpu.task, values, phases, a.gamma))
+            print(" ".join(f"{rows[-1][c]:>12.4g}" for c in (*cols, "return")), flush=True)
+        ret = np.array([r["return"] for r in rows])
+        mean = np.nanmean(ret)
+        print(f"pull's return (gamma {a.gamma}) from its first held step: mean {mean:.2f}")
+        return
     angles = held_grip_angles(cpu, poses)
     print(f"{len(angles)} pull steps with the bar between the fingers, {a.poses} door poses;")
     median, p95, top = np.median(angles), np.percentile(angles, 95), angles.max()
