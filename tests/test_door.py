@@ -302,17 +302,23 @@ def test_scripted_opener_opens_the_door(cpu, opened):
     assert values[:, 2].max() > 90.0  # the door swung open
 
 
-def test_pull_rewards_split_def7_and_the_script_holds_the_bar_while_pulling(cpu, opened):
+def test_pull_rewards_split_def7_and_holding_the_open_door_keeps_the_bar(cpu, opened):
     """`pull_rewards` splits the pull option's Def. 7 reward into R_pull and the charges; the
     script's pull phase holds the grasp from its first held step until one drop (at the door's
     limit, where the drop costs all of Φ_pull), so what a pull option as good as the script can
-    expect is positive."""
+    expect is positive, and more for one that holds the open door."""
     _, values, phases = opened
     r = pull_rewards(cpu.task, values, phases, gamma=0.95)
     assert r["total"] == pytest.approx(r["own"] + r["grasp_charge"] + r["reach_charge"], abs=1e-3)
     assert r["held"] >= 10 and r["own"] > 50.0
     assert r["drops"] <= 1 and r["rises"] == 0
     assert r["return"] > 0.0
+    # The drop comes from pulling on against the hinge's limit: a script that stops turning
+    # there keeps the bar, and the pull option the charge of all of Φ_pull.
+    _, values, phases = run_opener(cpu, DOOR_POS, DOOR_QUAT, steps=150, hold_at_limit=True)
+    held = pull_rewards(cpu.task, values, phases, gamma=0.95)
+    assert held["drops"] == 0 and held["held"] == held["pull_steps"]
+    assert held["return"] > r["return"] + 20.0
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,9 @@ Phases (one action each step, OSC pose deltas as in the env):
 2. insert: the grip site onto the handle centre, same orientation; grip -1;
 3. close: hold the pose, grip +1 for `close_steps` steps;
 4. pull: the goal is the handle's current position turned by `lead` rad further about the hinge
-   axis (the door's arc), orientation turned with the door; grip +1.
+   axis (the door's arc), orientation turned with the door; grip +1. With `hold_at_limit`, the
+   lead shrinks to what is left to the hinge's limit, so that the hand holds the open door
+   instead of pulling on against the limit (which loses the bar there).
 """
 
 from __future__ import annotations
@@ -29,12 +31,14 @@ def _ori_error(desired, current):
 
 
 class ScriptedOpener:
-    def __init__(self, cpu, standoff=0.08, close_steps=25, lead=0.1, gain=1.0):
+    def __init__(self, cpu, standoff=0.08, close_steps=25, lead=0.1, gain=1.0, hold_at_limit=False):
         self.cpu, self.standoff, self.close_steps, self.lead, self.gain = (
             cpu, standoff, close_steps, lead, gain,
         )  # fmt: skip
+        self.hold_at_limit = hold_at_limit
         m = cpu.m
         self.hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "door_hinge")
+        self.hinge_qpos, self.hinge_limit = m.jnt_qposadr[self.hinge], m.jnt_range[self.hinge, 1]
         self.cfg = OscConfig()
         self.phase, self.t_phase, self.phases = "approach", 0, []
 
@@ -91,7 +95,10 @@ class ScriptedOpener:
             action = self._action(eef, rot, handle, goal_rot, 1.0)
         else:
             pivot, axis = d.xanchor[self.hinge], d.xaxis[self.hinge]
-            turn = _rot(axis, self.lead)
+            lead = self.lead
+            if self.hold_at_limit:
+                lead = float(np.clip(self.hinge_limit - d.qpos[self.hinge_qpos], 0.0, lead))
+            turn = _rot(axis, lead)
             goal = pivot + turn @ (handle - pivot)
             action = self._action(eef, rot, goal, turn @ goal_rot, 1.0)
         self.phases.append(self.phase)
@@ -234,6 +241,11 @@ def main(argv=None):
         help="Def. 7's rewards to the pull option over the opener's pull phase, per door pose",
     )
     p.add_argument("--gamma", type=float, default=0.95, help="discount of --pull-rewards' return")
+    p.add_argument(
+        "--hold-at-limit",
+        action="store_true",
+        help="--pull-rewards: the opener stops turning at the hinge's limit and holds the door",
+    )
     a = p.parse_args(argv)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.poses)
     poses = [tuple(np.asarray(x) for x in sample_door_pose(ResetConfig(), k)) for k in keys]
@@ -243,7 +255,7 @@ def main(argv=None):
         print(" ".join(f"{c:>12}" for c in (*cols, "return")))
         rows = []
         for pos, quat in poses:
-            _, values, phases = run(cpu, pos, quat, steps=150)
+            _, values, phases = run(cpu, pos, quat, steps=150, hold_at_limit=a.hold_at_limit)
             rows.append(pull_rewards(cpu.task, values, phases, a.gamma))
             print(" ".join(f"{rows[-1][c]:>12.4g}" for c in (*cols, "return")), flush=True)
         ret = np.array([r["return"] for r in rows])
