@@ -30,6 +30,7 @@ from envs.door.model import (
     set_door_pose_mujoco,
 )
 from envs.door.scripted import held_grip_angles, pull_rewards
+from envs.door.scripted import main as scripted_main
 from envs.door.scripted import run as run_opener
 from envs.door.task import GRASP_CLOSED_BELOW, THESIS_GRASP_CLOSED_BELOW
 from envs.small_linalg import spd_inverse
@@ -319,6 +320,12 @@ def test_pull_rewards_split_def7_and_holding_the_open_door_keeps_the_bar(cpu, op
     held = pull_rewards(cpu.task, values, phases, gamma=0.95)
     assert held["drops"] == 0 and held["held"] == held["pull_steps"]
     assert held["return"] > r["return"] + 20.0
+
+
+def test_hold_at_limit_alone_is_an_error(capsys):
+    with pytest.raises(SystemExit):
+        scripted_main(["--hold-at-limit"])
+    assert "--hold-at-limit is an opener of --pull-rewards" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")

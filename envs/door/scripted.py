@@ -247,6 +247,8 @@ def main(argv=None):
         help="--pull-rewards: the opener stops turning at the hinge's limit and holds the door",
     )
     a = p.parse_args(argv)
+    if a.hold_at_limit and not a.pull_rewards:
+        p.error("--hold-at-limit is an opener of --pull-rewards: give both")
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.poses)
     poses = [tuple(np.asarray(x) for x in sample_door_pose(ResetConfig(), k)) for k in keys]
     cpu = CpuDoor(model_dir=None if a.mesh_fingers else a.model_dir, mesh_fingers=a.mesh_fingers)
