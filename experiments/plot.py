@@ -77,8 +77,7 @@ def label_groups(runs: list[dict]) -> dict[str, dict]:
     """Give each run its "group" (`run_group`): its agent with the overrides that not all runs
     of its env share. The shared ones (e.g. a replay size that every run of a reproduction set
     to fit the GPU) are a setting of the comparison, not an ablation: stored as each run's
-    "shared" (for the figures' titles and the report) and returned per env."""
-    shared_by_env = {}
+    "shared" (for the figures' titles and the report) and returned per env (`shared_by_env`)."""
     for env in dict.fromkeys(r["env"] for r in runs):
         env_runs = [r for r in runs if r["env"] == env]
         first = env_runs[0]["overrides"]
@@ -91,8 +90,12 @@ def label_groups(runs: list[dict]) -> dict[str, dict]:
         for run in env_runs:
             own = {k: v for k, v in run["overrides"].items() if k not in shared}
             run["group"], run["shared"] = run_group(run["agent"], own), shared
-        shared_by_env[env] = shared
-    return shared_by_env
+    return shared_by_env(runs)
+
+
+def shared_by_env(runs: list[dict]) -> dict[str, dict]:
+    """The overrides every run of an env shares, per env, as `label_groups` stored them."""
+    return {r["env"]: r["shared"] for r in runs}
 
 
 def load_runs(run_dirs: list[str]) -> list[dict]:

@@ -27,7 +27,7 @@ import warnings
 
 import numpy as np
 
-from experiments.plot import UPPER_BOUND, curves, load_runs
+from experiments.plot import UPPER_BOUND, curves, load_runs, shared_by_env
 
 THRESHOLD = 0.8  # of the upper bound (the "80 %")
 SIMILAR = 0.1  # final potentials within 10 % of the upper bound count as "similar"
@@ -247,8 +247,7 @@ def main(argv=None) -> str:
     a = p.parse_args(argv)
     runs = load_runs(a.runs)
     table = summarize(runs, a.last)
-    shared = {r["env"]: r["shared"] for r in runs}
-    text = markdown(table, claims(table), a.runs, physics_checks(runs), shared)
+    text = markdown(table, claims(table), a.runs, physics_checks(runs), shared_by_env(runs))
     if a.out:
         with open(a.out, "w") as f:
             f.write(text)
