@@ -360,7 +360,7 @@ def _fit_finger_profiles(
     as fat as the link is wide (x) and as its thickest slice (y), and the distal link tapers
     from 20 mm to 9 mm towards the tip. The links' width along the joint axis is dropped: it
     lies along the bar in a grasp. The chain's tip capsule keeps the link geom's name, so its
-    far end is the fingertip of the grasp gate (observation.GraspGeometry). docs/door.md,
+    far end cap gives the fingertip of the grasp gate (observation.GraspGeometry). docs/door.md,
     "Task", gives what each fit closes to on the bar. `model` is `spec` compiled before either
     fit, for the meshes' vertices and the finger joints."""
     for geom in list(spec.geoms):

@@ -79,7 +79,8 @@ def task_state(ix, geo, d) -> dict[str, jax.Array]:
 class GraspGeometry:
     """Fixed local points of the grasp gate, from the compiled model.
 
-    tip_offsets [3, 3]: each distal finger capsule's far end, in its distal body frame.
+    tip_offsets [3, 3]: each distal finger capsule's fingertip point, in its distal body frame: on
+    the capsule's axis, half a radius into its far end cap (inside the finger, not on its skin).
     handle_line [7, 3]: points on the handle box's long axis (its centre line), in the latch
     body frame, spread over 90 % of its length.
     """
