@@ -101,7 +101,10 @@ class BatchedEnv:
     def step(self, state: State, action: jax.Array, t: jax.Array | None = None) -> State:
         """One step of every env. `t`, the batch's step index since the first reset, makes the
         reset condition static-shaped and unbatched ((t + 1) % episode_length == 0): episodes are
-        synchronous, and under vmap a `cond` on a batched condition would run both branches."""
+        synchronous, and under vmap a `cond` on a batched condition would run both branches.
+        It must count from the reset that started every env's episode (the learner passes chunk
+        index × chunk_steps, and a resume keeps chunk_steps): with an offset `t` the reset would
+        not come at the step where the envs' own counters end their episodes."""
         nxt = folded_vmap(self.env.step)(state, action)
         count = state.info["step"] + 1
         trunc = count >= self.episode_length
