@@ -12,7 +12,9 @@ in parentheses, seqsoac_jax.evaluation) and the final episode return, and the ev
 potential.
 Then each claim of the thesis is marked reproduced or not, with the numbers it rests on; a claim
 whose runs are missing is marked "not run", and one whose numbers are missing (no training
-episode finished) "undetermined".
+episode finished) "undetermined". So is "similar asymptotic potential" where every agent's
+potential stays below 80 % of the bound: similar finals short of the task solved are no
+asymptote.
 
 Runs evaluated under another physics config as well (`experiments.evaluate RUN --physics
 fidelity`) get a physics check: the evaluation's max potential under the training physics and
@@ -142,7 +144,16 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
             ok = spread <= SIMILAR * table[env]["sac"]["bound"]
             ev = ", ".join(f"{a} {v:.1f}" for a, v in finals.items())
             verdict = _verdict(ok, *finals.values())
-            out.append((claim, verdict, f"final max potential {ev}; spread {spread:.1f}"))
+            evidence = f"final max potential {ev}; spread {spread:.1f}"
+            if verdict == "reproduced" and all(
+                table[env][a]["steps_to_80"] is None for a in agents
+            ):
+                # The thesis's asymptotes are the task solved (Section 4.2.3: "once again
+                # indicating that our options-based reward formulation incentivizes the agent to
+                # solve the composite task"); runs that all stop short of it compare no asymptote.
+                verdict = "undetermined"
+                evidence += f"; no agent reached {THRESHOLD * 100:.0f} % of the bound"
+            out.append((claim, verdict, evidence))
         else:
             out.append((claim, "not run", "needs all three agents"))
     claim = "door: the options agents learn faster than SAC"

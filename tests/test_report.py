@@ -5,6 +5,8 @@ import pytest
 
 from experiments import report
 
+AGENTS = ("options-chain", "option-critic", "sac")
+
 
 def _run(env, agent, potentials, returns, partition, sps=1000.0, step=1000, group=None):
     """A loaded run (as experiments.plot.load_run returns it) with per-seed curves [T, seeds]."""
@@ -99,6 +101,12 @@ def test_claim_verdicts_follow_the_numbers():
 
     low = {c: v for c, v, _ in report.claims(report.summarize(_door_runs(50.0), last=1))}
     assert low["door: all agents reach similar asymptotic potential"] == "not reproduced"
+
+    # Similar finals far below the bound (a short run at the reach stage) are no asymptote.
+    flat = [_run("door", a, np.full((10, 2), 30.0), np.zeros((10, 2)), 0.9) for a in AGENTS]
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(flat, last=1))}
+    verdict, evidence = rows["door: all agents reach similar asymptotic potential"]
+    assert verdict == "undetermined" and "no agent reached 80 % of the bound" in evidence
 
     # An option-critic that stops at half the bound scores a cleaner partition (fewer stages to
     # go back from): no verdict on cleanliness at such different proficiency.
