@@ -148,7 +148,7 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
             if verdict == "reproduced" and all(
                 table[env][a]["steps_to_80"] is None for a in agents
             ):
-                # The thesis's asymptotes are the task solved (Section 4.2.3: "once again
+                # The thesis's asymptotes are the task solved (Section 4.2.5: "once again
                 # indicating that our options-based reward formulation incentivizes the agent to
                 # solve the composite task"); runs that all stop short of it compare no asymptote.
                 verdict = "undetermined"
