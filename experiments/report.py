@@ -30,6 +30,7 @@ import warnings
 import numpy as np
 
 from experiments.plot import UPPER_BOUND, curves, load_runs, shared_by_env
+from seqsoac_jax.config import EXECUTION_MODELS
 
 THRESHOLD = 0.8  # of the upper bound (the "80 %")
 SIMILAR = 0.1  # final potentials within 10 % of the upper bound count as "similar"
@@ -135,7 +136,7 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
     def need(env, *agents):
         return env in table and all(a in table[env] for a in agents)
 
-    agents = ("options-chain", "option-critic", "sac")
+    agents = EXECUTION_MODELS  # chain, option-critic, sac: the slices below rely on the order
     for env in ("bring_ball", "door"):
         claim = f"{env}: all agents reach similar asymptotic potential"
         if need(env, *agents):

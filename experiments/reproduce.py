@@ -21,7 +21,8 @@ import os
 import subprocess
 import sys
 
-AGENTS = ("options-chain", "option-critic", "sac")
+from seqsoac_jax.config import EXECUTION_MODELS as AGENTS
+
 REFERENCE_PHYSICS = {"bring_ball": "fidelity", "door": "thesis"}
 
 

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from experiments import report
-
-AGENTS = ("options-chain", "option-critic", "sac")
+from seqsoac_jax.config import EXECUTION_MODELS
 
 
 def _run(env, agent, potentials, returns, partition, sps=1000.0, step=1000, group=None):
@@ -103,7 +102,9 @@ def test_claim_verdicts_follow_the_numbers():
     assert low["door: all agents reach similar asymptotic potential"] == "not reproduced"
 
     # Similar finals far below the bound (a short run at the reach stage) are no asymptote.
-    flat = [_run("door", a, np.full((10, 2), 30.0), np.zeros((10, 2)), 0.9) for a in AGENTS]
+    flat = [
+        _run("door", a, np.full((10, 2), 30.0), np.zeros((10, 2)), 0.9) for a in EXECUTION_MODELS
+    ]
     rows = {c: (v, e) for c, v, e in report.claims(report.summarize(flat, last=1))}
     verdict, evidence = rows["door: all agents reach similar asymptotic potential"]
     assert verdict == "undetermined" and "no agent reached 80 % of the bound" in evidence
