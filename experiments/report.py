@@ -136,7 +136,8 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
     def need(env, *agents):
         return env in table and all(a in table[env] for a in agents)
 
-    agents = EXECUTION_MODELS  # chain, option-critic, sac: the slices below rely on the order
+    agents = EXECUTION_MODELS
+    pair = ("options-chain", "option-critic")  # the options agents, the chain first
     for env in ("bring_ball", "door"):
         claim = f"{env}: all agents reach similar asymptotic potential"
         if need(env, *agents):
@@ -161,7 +162,7 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
     if need("door", *agents):
         t = {a: table["door"][a]["steps_to_80"] for a in agents}
         sac = t["sac"] if t["sac"] is not None else float("inf")
-        ok = all(t[a] is not None and t[a] < sac for a in agents[:2])
+        ok = all(t[a] is not None and t[a] < sac for a in pair)
         out.append((claim, _verdict(ok), f"env steps to 80 %: {_fmt_steps(t)}"))
     else:
         out.append((claim, "not run", "needs all three agents on door"))
@@ -172,12 +173,12 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
             (f"{env}: the chain's returns are higher than option-critic's", "final_return",
              "final episode return"),
         ):  # fmt: skip
-            if need(env, *agents[:2]) and None not in (table[env][a][key] for a in agents[:2]):
-                chain, oc = (table[env][a][key] for a in agents[:2])
+            if need(env, *pair) and None not in (table[env][a][key] for a in pair):
+                chain, oc = (table[env][a][key] for a in pair)
                 verdict = _verdict(chain > oc, chain, oc)
                 evidence = f"{name}: chain {chain:.3g}, OC {oc:.3g}"
-                finals = [table[env][a]["final"] for a in agents[:2]]
-                apart = abs(finals[0] - finals[1]) > SIMILAR * table[env][agents[0]]["bound"]
+                finals = [table[env][a]["final"] for a in pair]
+                apart = abs(finals[0] - finals[1]) > SIMILAR * table[env][pair[0]]["bound"]
                 if key == "partition" and apart and verdict != "undetermined":
                     # An agent that stops early has fewer stages to go back from: the thesis
                     # compares option use "with comparable levels of proficiency" (Section 4.1).
