@@ -13,8 +13,8 @@ potential.
 Then each claim of the thesis is marked reproduced or not, with the numbers it rests on; a claim
 whose runs are missing is marked "not run", and one whose numbers are missing (no training
 episode finished) "undetermined". So is "similar asymptotic potential" where every agent's
-potential stays below 80 % of the bound: similar finals short of the task solved are no
-asymptote.
+potential stays below 80 % of the bound: finals short of the task solved, close or far apart,
+are no asymptote.
 
 Runs evaluated under another physics config as well (`experiments.evaluate RUN --physics
 fidelity`) get a physics check: the evaluation's max potential under the training physics and
@@ -147,12 +147,13 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
             ev = ", ".join(f"{a} {v:.1f}" for a, v in finals.items())
             verdict = _verdict(ok, *finals.values())
             evidence = f"final max potential {ev}; spread {spread:.1f}"
-            if verdict == "reproduced" and all(
+            if verdict != "undetermined" and all(
                 table[env][a]["steps_to_80"] is None for a in agents
             ):
                 # The thesis's asymptotes are the task solved (Section 4.2.5: "once again
                 # indicating that our options-based reward formulation incentivizes the agent to
-                # solve the composite task"); runs that all stop short of it compare no asymptote.
+                # solve the composite task"); runs that all stop short of it compare no asymptote,
+                # whether their finals are close or far apart.
                 verdict = "undetermined"
                 evidence += f"; no agent reached {THRESHOLD * 100:.0f} % of the bound"
             out.append((claim, verdict, evidence))

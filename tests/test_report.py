@@ -108,6 +108,11 @@ def test_claim_verdicts_follow_the_numbers():
     rows = {c: (v, e) for c, v, e in report.claims(report.summarize(flat, last=1))}
     verdict, evidence = rows["door: all agents reach similar asymptotic potential"]
     assert verdict == "undetermined" and "no agent reached 80 % of the bound" in evidence
+    # Nor are finals far apart there: every agent may still be learning.
+    flat[0] = _run("door", "options-chain", np.full((10, 2), 60.0), np.zeros((10, 2)), 0.9)
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(flat, last=1))}
+    verdict, evidence = rows["door: all agents reach similar asymptotic potential"]
+    assert verdict == "undetermined" and "spread 30.0" in evidence
 
     # An option-critic that stops at half the bound scores a cleaner partition (fewer stages to
     # go back from): no verdict on cleanliness at such different proficiency.
