@@ -153,7 +153,9 @@ def with_saved_overrides(args: Args) -> Args:
     """A `--resume` takes the run's own `--override` and `--env-override` items
     (`Run.agent_overrides`, `Run.env_overrides`), with the ones given now on top: resuming
     needs no more than the run folder beside the original flags, and a rescue from a NaN needs
-    only what it changes (e.g. `--override actor_lr=1e-5`)."""
+    only what it changes (e.g. `--override actor_lr=1e-5`). The rates and weights a resume may
+    change (checkpoint.MAY_CHANGE_ON_RESUME) are the latest checkpoint's unless given now: a
+    rescue's smaller rates stay through later plain resumes."""
     if not args.resume:
         return args
     try:
@@ -161,17 +163,37 @@ def with_saved_overrides(args: Args) -> Args:
             saved = json.load(f).get("Run", {})
     except (OSError, ValueError):
         return args  # no readable config: the resume reports what is missing
+    trained = dict(saved.get("agent_overrides", {}))
+    ckpt = checkpoint.latest(args.resume)
+    if ckpt is not None:
+        with open(os.path.join(ckpt, checkpoint.META)) as f:
+            agent = json.load(f)["config"].get("AgentConfig", {})
+        for name in checkpoint.MAY_CHANGE_ON_RESUME:
+            section, field = name.split(".")
+            if section == "AgentConfig" and field in agent:
+                trained[field] = agent[field]
 
-    def merged(key: str, given: tuple[str, ...]) -> tuple[str, ...]:
+    def merged(given: tuple[str, ...], old: dict) -> tuple[str, ...]:
         now = {item.split("=", 1)[0] for item in given}
-        old = tuple(f"{k}={v!r}" for k, v in saved.get(key, {}).items() if k not in now)
-        return old + tuple(given)
+        return tuple(f"{k}={v!r}" for k, v in old.items() if k not in now) + tuple(given)
 
     return dataclasses.replace(
         args,
-        override=merged("agent_overrides", args.override),
-        env_override=merged("env_overrides", args.env_override),
+        override=merged(args.override, trained),
+        env_override=merged(args.env_override, saved.get("env_overrides", {})),
     )
+
+
+def resume_changes(saved: dict, now: dict) -> list[str]:
+    """'section.field old -> new' for each checkpoint.MAY_CHANGE_ON_RESUME value a resume
+    changes (the record of the overrides aside)."""
+    out = []
+    for name in checkpoint.MAY_CHANGE_ON_RESUME:
+        section, field = name.split(".")
+        old, new = saved.get(section, {}).get(field), now.get(section, {}).get(field)
+        if name != "Run.agent_overrides" and old != new:
+            out.append(f"{name} {old!r} -> {new!r}")
+    return out
 
 
 def _started_overrides(config_json: str, saved: dict) -> str:
@@ -316,6 +338,8 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             raise SystemExit(
                 f"error: {run_dir!r} was written by another config (differs in: {', '.join(diff)})"
             )
+        for change in resume_changes(saved, json.loads(config_json)):
+            print(f"resume changes {change}")
         config_json = _started_overrides(config_json, saved)
     else:
         stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(_agreed(int(time.time()))))
@@ -417,9 +441,13 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             checkpoint.save(run_dir, done_chunk, ts, config_json)
         raise SystemExit(130) from None
     except FloatingPointError as e:
+        # The state before the bad chunk passed the check: keep it, so that a rescue loses no
+        # chunk (every process sees the same metrics, so all stop and save here together).
+        if done_chunk != saved_chunk:
+            checkpoint.save(run_dir, done_chunk, ts, config_json)
         raise SystemExit(
-            f"error: {e} (the last good checkpoint is in {run_dir}/checkpoints; the same config "
-            "replays the same NaN from it)"
+            f"error: {e} (the last good checkpoint, chunk {done_chunk}, is in "
+            f"{run_dir}/checkpoints; the same config replays the same NaN from it)"
         ) from None
     finally:
         if logger is not None:
@@ -501,10 +529,19 @@ def _nan_report(metrics: dict, chunk: int) -> str:
     """What went NaN in a chunk, in which seeds, and what to do about it.
 
     The simulation is blamed only where a step went from a finite state and action to a
-    non-finite next state (`health/sim_diverged`); NaN observations that NaN actions caused are
-    the learner's."""
+    non-finite next state (`health/sim_diverged`), the task where a finite next state had
+    non-finite stage values or rewards (`health/task_diverged`); NaN observations that NaN
+    actions caused are the learner's."""
     diverged = np.asarray(metrics["health/sim_diverged"]).reshape(-1) > 0
+    task = np.asarray(metrics.get("health/task_diverged", 0)).reshape(-1) > 0
     bad = ~np.asarray(metrics["health/finite"]).reshape(-1)
+    if task.any() and not diverged.any():
+        return (
+            f"the task's stage values or rewards went NaN/inf at finite states in chunk {chunk} "
+            f"(seeds {np.flatnonzero(task).tolist()}): a fault of the task's potentials or gates "
+            "(Def. 5-7) or of their env config, not of the learner; resuming replays it, so it "
+            "needs a new run or a fix of the task"
+        )
     if diverged.any():
         return (
             f"the simulation diverged in chunk {chunk} (seeds {np.flatnonzero(diverged).tolist()}"

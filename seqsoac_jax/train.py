@@ -41,6 +41,7 @@ ROLLOUT_STATS = (
     "beta_sum",
     "reward_sum",
     "sim_diverged",
+    "task_diverged",
 )
 
 
@@ -347,6 +348,7 @@ class Learner:
         ep_max = jnp.maximum(ts.ep_max_potential, potential)
         n = self.num_options
         onehot = jax.nn.one_hot(option, n)
+        finite_step = jnp.isfinite(obs).all(-1) & jnp.isfinite(action).all(-1)
         started = jax.nn.one_hot(new_option, n) * (terminate | done)[:, None]
         stats = {
             "episodes": done.sum(),
@@ -358,8 +360,13 @@ class Learner:
             "beta_sum": (onehot * beta[:, None]).sum(0),
             "reward_sum": reward.sum(),
             # Steps whose s' went non-finite from a finite s and action: the simulation diverged.
-            "sim_diverged": (
-                jnp.isfinite(obs).all(-1) & jnp.isfinite(action).all(-1) & ~jnp.isfinite(s2).all(-1)
+            "sim_diverged": (finite_step & ~jnp.isfinite(s2).all(-1)).sum(),
+            # Steps to a finite s' whose stage values or reward are not: the task's potentials or
+            # gates (Def. 5-7) diverged, before any of it reaches the learner.
+            "task_diverged": (
+                finite_step
+                & jnp.isfinite(s2).all(-1)
+                & ~(jnp.isfinite(sv2).all(-1) & jnp.isfinite(reward))
             ).sum(),
         }
         ts = ts.replace(
@@ -678,10 +685,12 @@ class Learner:
         # A diverged simulation stops the run in the chunk it happened, even where an auto-reset
         # has since replaced its NaN state and the parameters have not yet learnt from it.
         metrics["health/sim_diverged"] = sums["sim_diverged"]
+        metrics["health/task_diverged"] = sums["task_diverged"]
         metrics["health/finite"] = (
             metrics["health/finite_params"]
             & metrics["health/finite_obs"]
             & (sums["sim_diverged"] == 0)
+            & (sums["task_diverged"] == 0)
         )
         return ts, metrics
 

@@ -9,6 +9,7 @@ import pytest
 
 from experiments import evaluate, plot, report
 from experiments.common import Args, main
+from seqsoac_jax import checkpoint
 
 
 def run_main(argv, monkeypatch, defaults=None):
@@ -16,7 +17,7 @@ def run_main(argv, monkeypatch, defaults=None):
     return main("switches", defaults or Args())
 
 
-def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
+def test_train_resume_evaluate_plot(tmp_path, monkeypatch, capsys):
     common = [
         "--num-envs",
         "4",
@@ -63,7 +64,9 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
     # (the run's own overrides come from its folder): goes on from the last checkpoint.
     resumed = [*common[: common.index("--override")], "--override", "critic_lr=3e-4"]
     resumed += ["max_grad_norm=10.0", "--total-steps", "320"]
+    capsys.readouterr()
     assert run_main([*resumed, "--resume", run], monkeypatch) == run
+    assert "resume changes AgentConfig.critic_lr 0.001 -> 0.0003" in capsys.readouterr().out
     config = json.load(open(os.path.join(run, "config.json")))
     assert config["AgentConfig"]["critic_lr"] == 3e-4
     # The record of the overrides names the experiment as started (the plots' labels).
@@ -107,6 +110,16 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch):
         evaluate.main([run, "--physics", "fidelity"])
     assert all("perf/train_s" in r for r in rows)
     assert rows[2]["perf/train_s"] > rows[1]["perf/train_s"]  # resumed runs keep counting
+
+    # A later plain resume keeps the rescue's rates (the latest checkpoint's), not the preset's.
+    plain = [*common[: common.index("--override")], "--total-steps", "400", "--resume", run]
+    assert run_main(plain, monkeypatch) == run
+    out = capsys.readouterr().out
+    assert "resume changes AgentConfig" not in out and "total_steps 320 -> 400" in out
+    meta = json.load(open(os.path.join(checkpoint.latest(run), checkpoint.META)))
+    assert meta["config"]["AgentConfig"]["critic_lr"] == 3e-4
+    assert meta["config"]["AgentConfig"]["max_grad_norm"] == 10.0
+    assert meta["config"]["TrainConfig"]["total_steps"] == 400
 
 
 def test_override_values_parse_as_python_literals_and_float_words():
@@ -362,6 +375,27 @@ def test_bring_ball_trains_and_checks_the_fidelity_physics(tmp_path, monkeypatch
     assert own["eval/episode_return"] != fidelity["eval/episode_return"]
 
 
+def test_a_nan_stop_checkpoints_the_last_good_chunk(tmp_path, monkeypatch):
+    """A chunk that fails the health check stops the run with the state before it saved, even
+    between periodic checkpoints: a rescue goes on from there."""
+    from seqsoac_jax.train import Learner
+
+    checked = Learner._chunk_metrics
+
+    def failing_third_chunk(self, ts, sums):
+        ts, metrics = checked(self, ts, sums)
+        return ts, {**metrics, "health/finite": metrics["health/finite"] & (ts.env_steps < 50)}
+
+    monkeypatch.setattr(Learner, "_chunk_metrics", failing_third_chunk)
+    argv = ["--num-envs", "2", "--chunk-steps", "20", "--total-steps", "200", "--out",
+            str(tmp_path), "--checkpoint-every", "5", "--no-plot", "--no-tensorboard",
+            "--override", "batch_size=8", "buffer_size=64", "learning_starts=8"]  # fmt: skip
+    with pytest.raises(SystemExit, match=r"parameters in chunk 3 .*checkpoint, chunk 2, is in"):
+        run_main(argv, monkeypatch)
+    (run,) = glob.glob(str(tmp_path / "switches__*"))
+    assert checkpoint.latest(run).endswith("ckpt_00000002")
+
+
 def test_a_nan_report_tells_a_diverged_simulation_from_a_diverged_learner():
     from experiments.common import _nan_report
 
@@ -371,6 +405,9 @@ def test_a_nan_report_tells_a_diverged_simulation_from_a_diverged_learner():
     learner = {"health/sim_diverged": [[0, 0]], "health/finite": [[False, True]]}
     msg = _nan_report(learner, 3)
     assert "parameters in chunk 3 (seeds [0])" in msg and "learning rates" in msg
+    task = {**learner, "health/task_diverged": [[0, 5]]}
+    msg = _nan_report(task, 4)
+    assert "task's stage values or rewards went NaN/inf" in msg and "(seeds [1])" in msg
 
 
 def test_compile_cache_folder_default_env_and_none(tmp_path, monkeypatch):

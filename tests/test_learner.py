@@ -348,6 +348,23 @@ def test_whole_run_is_one_compiled_program(env):
     data = {**ts.env_state.data, "position": ts.env_state.data["position"].at[0].set(jnp.nan)}
     _, metrics = chunk(ts.replace(env_state=ts.env_state.replace(data=data)))
     assert not bool(metrics["health/finite"]) and int(metrics["health/sim_diverged"]) >= 1
+    assert int(metrics["health/task_diverged"]) == 0
+
+
+class _NaNRewards(Switches):
+    """Switches whose subtask rewards go NaN at finite states: a broken task, not physics."""
+
+    def step(self, state, action):
+        nxt = super().step(state, action)
+        nan = nxt.info["subtask_rewards"] * jnp.nan
+        return nxt.replace(info={**nxt.info, "subtask_rewards": nan})
+
+
+def test_nan_rewards_at_finite_states_are_the_tasks():
+    lr = Learner(_NaNRewards(), AgentConfig(**TINY), TrainConfig(num_envs=4, chunk_steps=3))
+    _, metrics = jax.jit(lr.chunk)(lr.init(jax.random.PRNGKey(0)))
+    assert not bool(metrics["health/finite"])
+    assert int(metrics["health/task_diverged"]) == 12 and int(metrics["health/sim_diverged"]) == 0
 
 
 def test_progress_and_groups(env):
