@@ -233,6 +233,8 @@ def build(env_name: str, args: Args):
             eval_episodes=args.eval_episodes,
         )
         check_compatible(agent, train)
+        if args.devices is not None and args.devices < 1:
+            raise ValueError(f"--devices must be >= 1, got {args.devices}")
         devices = args.devices or jax.device_count()
         if devices > jax.device_count():
             raise ValueError(f"--devices {devices}: only {jax.device_count()} devices visible")
@@ -344,6 +346,13 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     else:
         stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(_agreed(int(time.time()))))
         run_dir = os.path.join(args.out, f"{env_name}__{args.agent}__{args.seed}__{stamp}")
+        # Runs started in the same second (a sweep over --override) get folders of their own:
+        # process 0 picks and makes it before the others learn its name.
+        suffix = _free_suffix(run_dir) if primary else 0
+        if primary:
+            os.makedirs(run_dir + (f"-{suffix}" if suffix else ""))
+        suffix = _agreed(suffix)
+        run_dir += f"-{suffix}" if suffix else ""
         os.makedirs(run_dir, exist_ok=True)
     if primary:
         with open(os.path.join(run_dir, "config.json"), "w") as f:
@@ -563,6 +572,14 @@ def _any(flag: bool) -> bool:
     from jax.experimental import multihost_utils
 
     return bool(np.any(multihost_utils.process_allgather(np.asarray(flag))))
+
+
+def _free_suffix(run_dir: str) -> int:
+    """0 where `run_dir` is free, else the first n with `run_dir-n` free."""
+    n = 0
+    while os.path.exists(run_dir + (f"-{n}" if n else "")):
+        n += 1
+    return n
 
 
 def _agreed(value):

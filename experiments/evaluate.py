@@ -120,6 +120,8 @@ def main(argv=None):
         help="JAX's persistent compilation cache folder, or none (as the training commands')",
     )
     a = p.parse_args(argv)
+    if a.episodes is not None and a.episodes < 1:
+        raise SystemExit(f"error: --episodes must be >= 1, got {a.episodes}")
     use_compile_cache(a.compile_cache)
 
     config_path = os.path.join(a.run, "config.json")

@@ -108,6 +108,8 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch, capsys):
     assert "| switches | options-chain | 2 | 320 |" in text
     with pytest.raises(SystemExit, match="'switches' has no physics configs"):
         evaluate.main([run, "--physics", "fidelity"])
+    with pytest.raises(SystemExit, match="--episodes must be >= 1, got 0"):
+        evaluate.main([run, "--episodes", "0"])
     assert all("perf/train_s" in r for r in rows)
     assert rows[2]["perf/train_s"] > rows[1]["perf/train_s"]  # resumed runs keep counting
 
@@ -144,6 +146,19 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
     assert os.listdir(os.path.join(run, "checkpoints")) and os.path.exists(f"{run}/eval.json")
     with pytest.raises(SystemExit, match="--time-limit must be positive"):
         run_main([*argv, "--time-limit", "0"], monkeypatch)
+    with pytest.raises(SystemExit, match="--devices must be >= 1, got 0"):
+        run_main([*argv, "--devices", "0"], monkeypatch)
+
+
+def test_runs_started_in_the_same_second_get_folders_of_their_own(tmp_path):
+    from experiments.common import _free_suffix
+
+    run = str(tmp_path / "switches__sac__0__20261218-120000")
+    assert _free_suffix(run) == 0
+    os.makedirs(run)
+    assert _free_suffix(run) == 1
+    os.makedirs(run + "-1")
+    assert _free_suffix(run) == 2
 
 
 def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatch):
