@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from envs.base import transition_fields
 from envs.switches import Switches
 from seqsoac_jax import losses, replay
 from seqsoac_jax.config import AgentConfig, TrainConfig
@@ -20,6 +21,7 @@ from seqsoac_jax.evaluation import (
 )
 from seqsoac_jax.networks import bernoulli_entropy
 from seqsoac_jax.options import AgentSpec, chain_next, next_option, option_policy
+from seqsoac_jax.tasks import FeatureBins, UniformBins, option_reward_from_subtask_rewards
 from seqsoac_jax.train import Learner
 
 TINY = dict(
@@ -358,6 +360,41 @@ class _NaNRewards(Switches):
         nxt = super().step(state, action)
         nan = nxt.info["subtask_rewards"] * jnp.nan
         return nxt.replace(info={**nxt.info, "subtask_rewards": nan})
+
+
+class _CountedSwitches(Switches):
+    """Switches with the count bonus of Eq. 2.16 on option 1, over a single cell: the k-th
+    visit of option 1 earns ξ / sqrt(k)."""
+
+    count_bins = FeatureBins([UniformBins(0.0, 1.0, 1)])
+    count_xi = 10.0
+    bonus_option = 1
+
+
+def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus():
+    """What the replay holds: each transition's Def. 7 reward for the option that acted, from
+    its own stage values; the bonus on the bonus option's transitions only, ξ / sqrt(N) in the
+    order of its visits; episode returns without the bonus."""
+    env = _CountedSwitches(episode_length=10)
+    agent = AgentConfig(**{**TINY, "learning_starts": 256})  # collect only
+    lr = Learner(env, agent, TrainConfig(num_envs=1, chunk_steps=40))
+    ts, metrics = jax.jit(lr.chunk)(lr.init(jax.random.PRNGKey(3)))
+    data, size = jax.tree.map(np.asarray, ts.replay.data), np.asarray(ts.replay.size)
+    assert size.sum() == 40 and size[1] >= 2  # option 1 acted, more than once
+    episode_return = 0.0
+    for omega in range(env.num_options):
+        n = size[omega]
+        fields = jax.vmap(lambda v, v2: transition_fields(env.task, v, v2))
+        _, sub, _ = fields(data["stage_values"][omega, :n], data["next_stage_values"][omega, :n])
+        def7 = np.asarray(option_reward_from_subtask_rewards(sub, jnp.full(n, omega)))
+        bonus = 10.0 / np.sqrt(np.arange(1, n + 1)) if omega == 1 else np.zeros(n)
+        np.testing.assert_allclose(data["reward"][omega, :n], def7 + bonus, rtol=1e-5, atol=1e-5)
+        episode_return += def7.sum()
+    assert int(ts.counts.sum()) == size[1]
+    # Four episodes of 10 steps ended: their mean return is the Def. 7 rewards' sum over 4.
+    np.testing.assert_allclose(metrics["train/episode_return"], episode_return / 4, atol=1e-4)
+    bonus_per_episode = (10.0 / np.sqrt(np.arange(1, size[1] + 1))).sum() / 4
+    np.testing.assert_allclose(metrics["train/episode_bonus"], bonus_per_episode, rtol=1e-5)
 
 
 def test_nan_rewards_at_finite_states_are_the_tasks():
