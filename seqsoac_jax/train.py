@@ -182,9 +182,6 @@ class Learner:
 
     # --- acting ---------------------------------------------------------------------------------
 
-    def _psum(self, x):
-        return jax.lax.psum(x, self.axis) if self.axis else x
-
     def option_value(self, actor_k, critic_k, k, obs, stage_values, key, deterministic=False):
         """(Q(s, k) estimate [B], action [B, A], log π [B]) for option k on a batch of states."""
         a_learned, logp = self.nets.sample_action(
@@ -313,7 +310,7 @@ class Learner:
         if self.spec.bonus_option is not None:
             visit = option == self.spec.bonus_option
             counts, bonus = count_and_bonus(
-                counts, nxt.info["count_cell"], self.count_xi, visit, reduce=self._psum
+                counts, nxt.info["count_cell"], self.count_xi, visit, axis_name=self.axis
             )
         reward = task_reward + bonus
 

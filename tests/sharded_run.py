@@ -15,6 +15,7 @@ import numpy as np
 from envs.switches import Switches
 from seqsoac_jax import distributed
 from seqsoac_jax.config import AgentConfig, TrainConfig
+from seqsoac_jax.tasks import FeatureBins, UniformBins
 from seqsoac_jax.train import Learner
 
 TINY = AgentConfig(
@@ -26,8 +27,18 @@ TINY = AgentConfig(
     learning_starts=4,
 )
 
+
+class CountedSwitches(Switches):
+    """With the count bonus (Eq. 2.16) on option 1 over one cell: the shards' visits are ranked
+    across devices (`count_and_bonus`'s all_gather)."""
+
+    count_bins = FeatureBins([UniformBins(0.0, 1.0, 1)])
+    count_xi = 10.0
+    bonus_option = 1
+
+
 # Episodes of 10 steps: the 24 steps below cross two auto-resets on every shard.
-env = Switches(episode_length=10)
+env = CountedSwitches(episode_length=10)
 learner = Learner(env, TINY, TrainConfig(num_envs=8, chunk_steps=8), num_shards=4)
 ts = distributed.init(learner, jax.random.split(jax.random.PRNGKey(0), 1))
 reference = distributed.chunk_fn(learner, None)
@@ -56,6 +67,13 @@ print(
                 float(np.abs(np.asarray(x) - np.asarray(x)[:1]).max()) for x in pb
             ),
             "updates": float(np.asarray(mb["train/updates"])[0, 0]),
+            "counts_equal": bool(np.array_equal(a.counts, b.counts)),
+            "counted": int(np.asarray(b.counts)[0, 0].sum()),
+            "bonus_diff": float(
+                np.abs(
+                    np.asarray(ma["train/episode_bonus"]) - np.asarray(mb["train/episode_bonus"])
+                ).max()
+            ),
             "episodes_equal": bool(np.array_equal(ma["train/episodes"], mb["train/episodes"])),
             "episodes": float(np.asarray(mb["train/episodes"]).sum()),
             "env_obs_diff": float(

@@ -65,16 +65,42 @@ def test_feature_bins_are_mixed_radix():
 
 
 def test_count_table_counts_every_visit_including_repeats_in_one_batch():
+    """Repeats in one batch count as if they came one at a time, in row-major order."""
     counts = jnp.zeros(6, jnp.int32)
-    cells = jnp.array([2, 2, 2, 5, 0])
+    cells = jnp.array([2, 5, 2, 0, 2])
     counts, bonus = jax.jit(count_and_bonus, static_argnums=2)(counts, cells, 10.0)
     np.testing.assert_array_equal(counts, [1, 0, 3, 0, 0, 1])
-    np.testing.assert_allclose(bonus, [10 / math.sqrt(3)] * 3 + [10.0, 10.0], rtol=1e-6)
+    r2, r3 = 10 / math.sqrt(2), 10 / math.sqrt(3)
+    np.testing.assert_allclose(bonus, [10.0, 10.0, r2, 10.0, r3], rtol=1e-6)
     counts, bonus = count_and_bonus(counts, jnp.array([[2, 1], [1, 1]]), 10.0)
     np.testing.assert_array_equal(counts, [1, 3, 4, 0, 0, 1])
-    np.testing.assert_allclose(
-        bonus, [[5.0, 10 / math.sqrt(3)], [10 / math.sqrt(3)] * 2], rtol=1e-6
+    np.testing.assert_allclose(bonus, [[5.0, 10.0], [r2, r3]], rtol=1e-6)
+
+
+def test_a_batch_of_visits_earns_what_one_env_visiting_in_turn_earns():
+    cells = jax.random.randint(jax.random.PRNGKey(0), (64,), 0, 5)
+    mask = jax.random.bernoulli(jax.random.PRNGKey(1), 0.7, (64,))
+    start = jnp.array([0, 3, 1, 0, 7], jnp.int32)
+    counts, bonus = count_and_bonus(start, cells, 2.0, mask)
+    one, turns = start, []
+    for c, m in zip(cells, mask, strict=True):
+        one, b = count_and_bonus(one, c[None], 2.0, m[None])
+        turns.append(b[0])
+    np.testing.assert_array_equal(counts, one)
+    np.testing.assert_allclose(bonus, turns, rtol=1e-6)
+
+
+def test_sharded_visits_count_as_the_unsharded_batch():
+    """Over shards holding contiguous blocks of the envs, the lower shard's visits first."""
+    cells = jnp.array([1, 1, 0, 1, 1, 2, 1, 0])
+    start = jnp.array([0, 2, 0], jnp.int32)
+    counts, bonus = count_and_bonus(start, cells, 10.0)
+    sharded = jax.vmap(
+        lambda c: count_and_bonus(start, c, 10.0, axis_name="shards"), axis_name="shards"
     )
+    s_counts, s_bonus = sharded(cells.reshape(4, 2))
+    np.testing.assert_array_equal(s_counts, jnp.broadcast_to(counts, (4, 3)))
+    np.testing.assert_allclose(s_bonus.reshape(-1), bonus, rtol=1e-6)
 
 
 def test_count_mask_skips_visits():

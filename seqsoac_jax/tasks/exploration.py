@@ -3,8 +3,8 @@
 Hand-engineered features are discretised, each by its own binning (uniform, log-scale, angle), and
 the bin indices are combined in mixed radix into one cell of a dense count table that lives on the
 device. `count_and_bonus` adds a whole batch of visits with one scatter-add, so repeated cells in
-one batch are all counted, and returns the bonus of each visit with its own count included (the
-first visit of a cell earns ξ).
+one batch are all counted, and returns the bonus of each visit as if the batch's visits came one
+at a time, with its own count included (the first visit of a cell earns ξ).
 
 Values outside a binning's range fall into its first or last bin: the count still grows there, so
 the bonus still decays, and no visit is lost.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -117,19 +117,37 @@ def count_and_bonus(
     cells: jax.Array,
     xi: float,
     mask: jax.Array | None = None,
-    reduce: Callable[[jax.Array], jax.Array] | None = None,
+    axis_name: str | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Add a batch of visits to `counts` and return (new counts, ξ / sqrt(N) of each visit).
 
     `cells` has any batch shape; `mask` (same shape, optional) selects the visits that count, the
-    others get a zero bonus. Repeated cells within the batch are each counted (scatter-add), and
-    every visit's bonus uses the count after the whole batch was added. `reduce` (e.g. a `psum`
-    over data-parallel shards) combines the batch's count increments before they are added.
+    others get a zero bonus. The batch's visits are counted as if they came one at a time, in
+    row-major order (the thesis's one env): the k-th visit of a cell within the batch sees the
+    count before the batch plus k, so m first visits of a cell earn ξ (1 + 1/√2 + ... + 1/√m),
+    what one env would earn for them, not m ξ/√m. `axis_name` names the data-parallel shards
+    (each holding a contiguous block of the envs) whose visits are counted together, a lower
+    shard's first: the counts and bonuses are those of the unsharded batch.
     """
     cells = jnp.asarray(cells, jnp.int32)
     weight = jnp.ones(cells.shape, counts.dtype) if mask is None else mask.astype(counts.dtype)
-    increment = jnp.zeros_like(counts).at[cells.reshape(-1)].add(weight.reshape(-1))
-    counts = counts + (increment if reduce is None else reduce(increment))
-    n = counts[cells]
+    flat, w = cells.reshape(-1), weight.reshape(-1)
+    increment = jnp.zeros_like(counts).at[flat].add(w)
+    before = counts
+    if axis_name is not None:  # the visits of lower shards come first
+        every = jax.lax.all_gather(increment, axis_name)  # [S, C]
+        lower = jnp.arange(every.shape[0]) < jax.lax.axis_index(axis_name)
+        before = counts + jnp.where(lower[:, None], every, 0).sum(0)
+        increment = every.sum(0)
+    # Each visit's rank among the batch's visits of its cell, itself included: a cumulative sum
+    # over the visits sorted by cell (stable: row-major order within a cell), less the sum
+    # before its cell's first visit.
+    order = jnp.argsort(flat, stable=True)
+    sorted_cells, sorted_w = flat[order], w[order]
+    total = jnp.cumsum(sorted_w)
+    first = jnp.concatenate([jnp.ones((1,), bool), sorted_cells[1:] != sorted_cells[:-1]])
+    offset = jax.lax.cummax(jnp.where(first, total - sorted_w, 0))
+    rank = jnp.zeros_like(total).at[order].set(total - offset).reshape(cells.shape)
+    n = before[cells] + rank
     bonus = jnp.where(weight > 0, xi / jnp.sqrt(jnp.maximum(n, 1).astype(jnp.float32)), 0.0)
-    return counts, bonus
+    return counts + increment, bonus
