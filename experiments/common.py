@@ -166,8 +166,11 @@ def with_saved_overrides(args: Args) -> Args:
     trained = dict(saved.get("agent_overrides", {}))
     ckpt = checkpoint.latest(args.resume)
     if ckpt is not None:
-        with open(os.path.join(ckpt, checkpoint.META)) as f:
-            agent = json.load(f)["config"].get("AgentConfig", {})
+        try:
+            with open(os.path.join(ckpt, checkpoint.META)) as f:
+                agent = json.load(f)["config"].get("AgentConfig", {})
+        except (OSError, ValueError, KeyError) as e:
+            raise SystemExit(f"error: unreadable checkpoint metadata in {ckpt!r}: {e}") from None
         for name in checkpoint.MAY_CHANGE_ON_RESUME:
             section, field = name.split(".")
             if section == "AgentConfig" and field in agent:
@@ -340,7 +343,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             raise SystemExit(
                 f"error: {run_dir!r} was written by another config (differs in: {', '.join(diff)})"
             )
-        for change in resume_changes(saved, json.loads(config_json)):
+        for change in resume_changes(saved, json.loads(config_json)) if primary else ():
             print(f"resume changes {change}")
         config_json = _started_overrides(config_json, saved)
     else:
@@ -348,9 +351,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         run_dir = os.path.join(args.out, f"{env_name}__{args.agent}__{args.seed}__{stamp}")
         # Runs started in the same second (a sweep over --override) get folders of their own:
         # process 0 picks and makes it before the others learn its name.
-        suffix = _free_suffix(run_dir) if primary else 0
-        if primary:
-            os.makedirs(run_dir + (f"-{suffix}" if suffix else ""))
+        suffix = _make_free(run_dir) if primary else 0
         suffix = _agreed(suffix)
         run_dir += f"-{suffix}" if suffix else ""
         os.makedirs(run_dir, exist_ok=True)
@@ -574,12 +575,16 @@ def _any(flag: bool) -> bool:
     return bool(np.any(multihost_utils.process_allgather(np.asarray(flag))))
 
 
-def _free_suffix(run_dir: str) -> int:
-    """0 where `run_dir` is free, else the first n with `run_dir-n` free."""
+def _make_free(run_dir: str) -> int:
+    """Make `run_dir`, or where it exists `run_dir-n` for the first n free; return n (0 for
+    `run_dir` itself). Making is the test, so two runs started at once never share one."""
     n = 0
-    while os.path.exists(run_dir + (f"-{n}" if n else "")):
-        n += 1
-    return n
+    while True:
+        try:
+            os.makedirs(run_dir + (f"-{n}" if n else ""))
+            return n
+        except FileExistsError:
+            n += 1
 
 
 def _agreed(value):

@@ -4,8 +4,9 @@ A sharded run's `TrainState` has a leading shard axis [D, S, ...] (shards, then 
 shard holds its own envs (num_envs / D), its own slice of every option's replay and its own
 rollout RNG; the parameters, optimiser states, target critics and count table are identical on
 every shard. Inside `Learner` the collectives run over `SHARD_AXIS`: gradients and losses are
-averaged (`pmean`), count increments and rollout statistics summed (`psum`), and update readiness
-agreed (`pmin`), so the parameters never drift apart.
+averaged (`pmean`), rollout statistics summed (`psum`), count increments gathered (`all_gather`:
+each shard's visits are counted after the lower shards', as the unsharded batch counts them), and
+update readiness agreed (`pmin`), so the parameters never drift apart.
 
 The same function runs two ways:
 - `mesh=None`: the D shards are vmapped on one device under the axis name — the single-device

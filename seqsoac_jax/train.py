@@ -79,7 +79,8 @@ class Learner:
     def __init__(self, env: Env, agent: AgentConfig, train: TrainConfig, num_shards: int = 1):
         """`num_shards` > 1 splits the envs, replay and rollout RNG into data-parallel shards that
         run under the collective axis `SHARD_AXIS` (see `seqsoac_jax.distributed`): gradients are
-        averaged, count increments summed, and the parameters stay identical on every shard."""
+        averaged, count increments gathered (lower shard first), and the parameters stay identical
+        on every shard."""
         check_compatible(agent, train)
         if num_shards < 1 or train.num_envs % num_shards:
             raise ValueError(

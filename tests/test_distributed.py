@@ -24,7 +24,9 @@ def test_sharded_program_matches_single_device_program():
     assert r["updates"] > 0 and r["moved"] > 1e-4  # the run really trained
     assert r["param_diff"] <= 1e-5 * max(1.0, r["param_scale"])
     assert r["replica_spread"] == 0.0  # parameters identical on every device
-    assert r["counts_equal"] and r["counted"] > 0 and r["bonus_diff"] <= 1e-5  # Eq. 2.16's
+    # Eq. 2.16's counts through shard_map's all_gather (the order across shards is
+    # test_sharded_visits_count_as_the_unsharded_batch's).
+    assert r["counts_equal"] and r["counted"] > 0 and r["bonus_diff"] <= 1e-5
     assert r["episodes"] > 0  # the last chunk (steps 16-23) ends an episode in every env
     assert r["episodes_equal"] and r["env_obs_diff"] <= 1e-5
     assert r["shard_obs_differ"]  # shards run different envs

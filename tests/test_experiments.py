@@ -151,14 +151,11 @@ def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
 
 
 def test_runs_started_in_the_same_second_get_folders_of_their_own(tmp_path):
-    from experiments.common import _free_suffix
+    from experiments.common import _make_free
 
     run = str(tmp_path / "switches__sac__0__20261218-120000")
-    assert _free_suffix(run) == 0
-    os.makedirs(run)
-    assert _free_suffix(run) == 1
-    os.makedirs(run + "-1")
-    assert _free_suffix(run) == 2
+    assert [_make_free(run) for _ in range(3)] == [0, 1, 2]
+    assert sorted(os.listdir(tmp_path)) == [os.path.basename(run) + s for s in ("", "-1", "-2")]
 
 
 def test_env_overrides_reach_training_evaluation_and_resume(tmp_path, monkeypatch):

@@ -121,13 +121,14 @@ def count_and_bonus(
 ) -> tuple[jax.Array, jax.Array]:
     """Add a batch of visits to `counts` and return (new counts, ξ / sqrt(N) of each visit).
 
-    `cells` has any batch shape; `mask` (same shape, optional) selects the visits that count, the
-    others get a zero bonus. The batch's visits are counted as if they came one at a time, in
-    row-major order (the thesis's one env): the k-th visit of a cell within the batch sees the
-    count before the batch plus k, so m first visits of a cell earn ξ (1 + 1/√2 + ... + 1/√m),
-    what one env would earn for them, not m ξ/√m. `axis_name` names the data-parallel shards
-    (each holding a contiguous block of the envs) whose visits are counted together, a lower
-    shard's first: the counts and bonuses are those of the unsharded batch.
+    `cells` has any batch shape (the learner's: [E], one step of the envs); `mask` (same shape,
+    optional) selects the visits that count, the others get a zero bonus. The batch's visits are
+    counted as if they came one at a time, in row-major order (the thesis's one env): the k-th
+    visit of a cell within the batch sees the count before the batch plus k, so m first visits
+    of a cell earn ξ (1 + 1/√2 + ... + 1/√m), what one env would earn for them, not m ξ/√m.
+    `axis_name` names the data-parallel shards (each holding a contiguous block of the envs)
+    whose visits are counted together, a lower shard's first: for a 1-D `cells` the counts and
+    bonuses are those of the unsharded batch.
     """
     cells = jnp.asarray(cells, jnp.int32)
     weight = jnp.ones(cells.shape, counts.dtype) if mask is None else mask.astype(counts.dtype)
