@@ -543,7 +543,7 @@ def _nan_report(metrics: dict, chunk: int) -> str:
     non-finite stage values or rewards (`health/task_diverged`); NaN observations that NaN
     actions caused are the learner's."""
     diverged = np.asarray(metrics["health/sim_diverged"]).reshape(-1) > 0
-    task = np.asarray(metrics.get("health/task_diverged", 0)).reshape(-1) > 0
+    task = np.asarray(metrics["health/task_diverged"]).reshape(-1) > 0
     bad = ~np.asarray(metrics["health/finite"]).reshape(-1)
     if task.any() and not diverged.any():
         return (

@@ -347,6 +347,7 @@ class Learner:
         n = self.num_options
         onehot = jax.nn.one_hot(option, n)
         finite_step = jnp.isfinite(obs).all(-1) & jnp.isfinite(action).all(-1)
+        finite_next = jnp.isfinite(s2).all(-1)
         started = jax.nn.one_hot(new_option, n) * (terminate | done)[:, None]
         stats = {
             "episodes": done.sum(),
@@ -358,13 +359,11 @@ class Learner:
             "beta_sum": (onehot * beta[:, None]).sum(0),
             "reward_sum": reward.sum(),
             # Steps whose s' went non-finite from a finite s and action: the simulation diverged.
-            "sim_diverged": (finite_step & ~jnp.isfinite(s2).all(-1)).sum(),
+            "sim_diverged": (finite_step & ~finite_next).sum(),
             # Steps to a finite s' whose stage values or reward are not: the task's potentials or
             # gates (Def. 5-7) diverged, before any of it reaches the learner.
             "task_diverged": (
-                finite_step
-                & jnp.isfinite(s2).all(-1)
-                & ~(jnp.isfinite(sv2).all(-1) & jnp.isfinite(reward))
+                finite_step & finite_next & ~(jnp.isfinite(sv2).all(-1) & jnp.isfinite(reward))
             ).sum(),
         }
         ts = ts.replace(

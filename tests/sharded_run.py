@@ -11,11 +11,10 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
+from counted_switches import CountedSwitches
 
-from envs.switches import Switches
 from seqsoac_jax import distributed
 from seqsoac_jax.config import AgentConfig, TrainConfig
-from seqsoac_jax.tasks import FeatureBins, UniformBins
 from seqsoac_jax.train import Learner
 
 TINY = AgentConfig(
@@ -26,16 +25,6 @@ TINY = AgentConfig(
     buffer_size=128,
     learning_starts=4,
 )
-
-
-class CountedSwitches(Switches):
-    """With the count bonus (Eq. 2.16) on option 1 over one cell: the shards' visits are ranked
-    across devices (`count_and_bonus`'s all_gather)."""
-
-    count_bins = FeatureBins([UniformBins(0.0, 1.0, 1)])
-    count_xi = 10.0
-    bonus_option = 1
-
 
 # Episodes of 10 steps: the 24 steps below cross two auto-resets on every shard.
 env = CountedSwitches(episode_length=10)

@@ -412,9 +412,11 @@ def test_a_nan_report_tells_a_diverged_simulation_from_a_diverged_learner():
     from experiments.common import _nan_report
 
     sim = {"health/sim_diverged": [[0, 2]], "health/finite": [[True, False]]}
+    sim["health/task_diverged"] = [[0, 0]]
     msg = _nan_report(sim, 7)
     assert "simulation diverged in chunk 7 (seeds [1])" in msg and "new run" in msg
     learner = {"health/sim_diverged": [[0, 0]], "health/finite": [[False, True]]}
+    learner["health/task_diverged"] = [[0, 0]]
     msg = _nan_report(learner, 3)
     assert "parameters in chunk 3 (seeds [0])" in msg and "learning rates" in msg
     task = {**learner, "health/task_diverged": [[0, 5]]}

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from counted_switches import CountedSwitches
 
 from envs.base import transition_fields
 from envs.switches import Switches
@@ -21,7 +22,7 @@ from seqsoac_jax.evaluation import (
 )
 from seqsoac_jax.networks import bernoulli_entropy
 from seqsoac_jax.options import AgentSpec, chain_next, next_option, option_policy
-from seqsoac_jax.tasks import FeatureBins, UniformBins, option_reward_from_subtask_rewards
+from seqsoac_jax.tasks import option_reward_from_subtask_rewards
 from seqsoac_jax.train import Learner
 
 TINY = dict(
@@ -362,20 +363,11 @@ class _NaNRewards(Switches):
         return nxt.replace(info={**nxt.info, "subtask_rewards": nan})
 
 
-class _CountedSwitches(Switches):
-    """Switches with the count bonus of Eq. 2.16 on option 1, over a single cell: the k-th
-    visit of option 1 earns ξ / sqrt(k)."""
-
-    count_bins = FeatureBins([UniformBins(0.0, 1.0, 1)])
-    count_xi = 10.0
-    bonus_option = 1
-
-
 def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus():
     """What the replay holds: each transition's Def. 7 reward for the option that acted, from
     its own stage values; the bonus on the bonus option's transitions only, ξ / sqrt(N) in the
     order of its visits; episode returns without the bonus."""
-    env = _CountedSwitches(episode_length=10)
+    env = CountedSwitches(episode_length=10)
     agent = AgentConfig(**{**TINY, "learning_starts": 256})  # collect only
     lr = Learner(env, agent, TrainConfig(num_envs=1, chunk_steps=40))
     ts, metrics = jax.jit(lr.chunk)(lr.init(jax.random.PRNGKey(3)))
