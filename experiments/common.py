@@ -149,32 +149,39 @@ def env_overrides(items) -> dict:
     return out
 
 
-def with_saved_overrides(args: Args) -> Args:
+def resume_point(run_dir: str) -> tuple[str, dict]:
+    """The latest checkpoint of `run_dir` and the config saved with it, read once for both the
+    overrides a resume keeps and the check that the run's config is unchanged."""
+    ckpt = checkpoint.latest(run_dir)
+    if ckpt is None:
+        raise SystemExit(f"error: no checkpoint in {run_dir!r} to resume from")
+    try:
+        with open(os.path.join(ckpt, checkpoint.META)) as f:
+            return ckpt, json.load(f)["config"]
+    except (OSError, ValueError, KeyError) as e:
+        raise SystemExit(f"error: unreadable checkpoint metadata in {ckpt!r}: {e}") from None
+
+
+def with_saved_overrides(args: Args, saved: dict | None) -> Args:
     """A `--resume` takes the run's own `--override` and `--env-override` items
     (`Run.agent_overrides`, `Run.env_overrides`), with the ones given now on top: resuming
     needs no more than the run folder beside the original flags, and a rescue from a NaN needs
     only what it changes (e.g. `--override actor_lr=1e-5`). The rates and weights a resume may
-    change (checkpoint.MAY_CHANGE_ON_RESUME) are the latest checkpoint's unless given now: a
-    rescue's smaller rates stay through later plain resumes."""
+    change (checkpoint.MAY_CHANGE_ON_RESUME) are those of the latest checkpoint's config
+    (`saved`) unless given now: a rescue's smaller rates stay through later plain resumes."""
     if not args.resume:
         return args
     try:
         with open(os.path.join(args.resume, "config.json")) as f:
-            saved = json.load(f).get("Run", {})
+            run = json.load(f).get("Run", {})
     except (OSError, ValueError):
-        return args  # no readable config: the resume reports what is missing
-    trained = dict(saved.get("agent_overrides", {}))
-    ckpt = checkpoint.latest(args.resume)
-    if ckpt is not None:
-        try:
-            with open(os.path.join(ckpt, checkpoint.META)) as f:
-                agent = json.load(f)["config"].get("AgentConfig", {})
-        except (OSError, ValueError, KeyError) as e:
-            raise SystemExit(f"error: unreadable checkpoint metadata in {ckpt!r}: {e}") from None
-        for name in checkpoint.MAY_CHANGE_ON_RESUME:
-            section, field = name.split(".")
-            if section == "AgentConfig" and field in agent:
-                trained[field] = agent[field]
+        return args  # no readable config: the config check names what differs
+    trained = dict(run.get("agent_overrides", {}))
+    agent = (saved or {}).get("AgentConfig", {})
+    for name in checkpoint.MAY_CHANGE_ON_RESUME:
+        section, field = name.split(".")
+        if section == "AgentConfig" and field in agent:
+            trained[field] = agent[field]
 
     def merged(given: tuple[str, ...], old: dict) -> tuple[str, ...]:
         now = {item.split("=", 1)[0] for item in given}
@@ -183,7 +190,7 @@ def with_saved_overrides(args: Args) -> Args:
     return dataclasses.replace(
         args,
         override=merged(args.override, trained),
-        env_override=merged(args.env_override, saved.get("env_overrides", {})),
+        env_override=merged(args.env_override, run.get("env_overrides", {})),
     )
 
 
@@ -327,17 +334,13 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
         jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     primary = jax.process_index() == 0  # writes the run folder's files; every process trains
-    args = with_saved_overrides(args)
+    ckpt, saved = resume_point(args.resume) if args.resume else (None, None)
+    args = with_saved_overrides(args, saved)
     _, learner, config_json = build(env_name, args)
     cfg = learner.train_cfg
 
     if args.resume:
         run_dir = args.resume
-        ckpt = checkpoint.latest(run_dir)
-        if ckpt is None:
-            raise SystemExit(f"error: no checkpoint in {run_dir!r} to resume from")
-        with open(os.path.join(ckpt, checkpoint.META)) as f:
-            saved = json.load(f)["config"]
         diff = checkpoint.config_differences(saved, json.loads(config_json))
         if diff:
             raise SystemExit(
