@@ -12,9 +12,9 @@ in parentheses, seqsoac_jax.evaluation) and the final episode return, and the ev
 potential.
 Then each claim of the thesis is marked reproduced or not, with the numbers it rests on; a claim
 whose runs are missing is marked "not run", and one whose numbers are missing (no training
-episode finished) "undetermined". So is "similar asymptotic potential" where every agent's
-potential stays below 80 % of the bound: finals short of the task solved, close or far apart,
-are no asymptote.
+episode finished) "undetermined". So are "similar asymptotic potential" and "learn faster than
+SAC" where every agent's potential stays below 80 % of the bound: finals short of the task
+solved, close or far apart, are no asymptote, and no agent has a time to 80 % to compare.
 
 Runs evaluated under another physics config as well (`experiments.evaluate RUN --physics
 fidelity`) get a physics check: the evaluation's max potential under the training physics and
@@ -164,7 +164,13 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
         t = {a: table["door"][a]["steps_to_80"] for a in agents}
         sac = t["sac"] if t["sac"] is not None else float("inf")
         ok = all(t[a] is not None and t[a] < sac for a in pair)
-        out.append((claim, _verdict(ok), f"env steps to 80 %: {_fmt_steps(t)}"))
+        evidence = f"env steps to 80 %: {_fmt_steps(t)}"
+        verdict = _verdict(ok)
+        if all(v is None for v in t.values()):
+            # No agent got there: who learns faster is not yet told (as for the asymptotes).
+            verdict = "undetermined"
+            evidence += f"; no agent reached {THRESHOLD * 100:.0f} % of the bound"
+        out.append((claim, verdict, evidence))
     else:
         out.append((claim, "not run", "needs all three agents on door"))
     for env in ("bring_ball", "door"):

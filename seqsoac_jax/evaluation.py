@@ -3,11 +3,17 @@
 Stages split into groups at the gates: group g holds the stages between the g-th and (g+1)-th
 gate, the gate included at the group's end (e.g. reach | grasp-gate ... is group 0 for reach and
 grasp, group 1 for place). `progress` at a state is the number of leading gates that are open, so
-an option of group g is "on task" while progress == g, "behind" when g < progress.
+an option of group g is "on task" while progress == g, "behind" when g < progress and "ahead"
+when g > progress.
 
-The partition score (`partitioned` of `option_use`, averaged over episodes: the share of
-episodes that never return to an option whose group is done) measures the explainability claim
-of Chapter 4: options used in chain order, one subtask each.
+The partition score (`partitioned` of `option_use`, averaged over episodes) measures the
+explainability claim of Chapter 4: options used in chain order, one subtask each. An episode is
+partitioned when every option acts on its own group's states: none returns to a group that is
+done (behind), and none acts before the gates of its group are open (ahead, the thesis's errant
+"grasping realized by the pulling option" of Figure 4.9b, or a chain lapping through pull before
+the grasp). A chain that loses the grasp and hands on to reach at once stays partitioned: β is
+evaluated at s', so the next option acts at the ungrasped state. Reach and grasp share group 0
+(no gate between them), so their order within it is not scored.
 It counts the steps until the episode first comes within 0.1 % of its maximum task potential,
 where the task is as done as it gets in that episode. Past that point the options chain still
 wraps from its last option to the first whenever the last one terminates (Section 3.2 provides
@@ -46,12 +52,13 @@ def option_use(
     """Per-episode measures from an evaluation trajectory: options [T, E], stage values [T, E, N]
     of the states the options acted in, and `task_potential` [T, E] of the states they led to.
     Returns `on_task` (share of steps whose option serves the current group), `partitioned_whole`
-    (no step used an option behind the progress) and `partitioned` (the same over the steps up
-    to the first within MAX_TOLERANCE of the episode's maximum task potential; every step
-    without `task_potential`; False for an episode with a NaN potential), each [E]."""
+    (every step's option served the current group: none behind or ahead of the progress) and
+    `partitioned` (the same over the steps up to the first within MAX_TOLERANCE of the episode's
+    maximum task potential; every step without `task_potential`; False for an episode with a
+    NaN potential), each [E]."""
     groups = jnp.asarray(option_groups(task))[jnp.asarray(options)]
     prog = progress(task, jnp.asarray(stage_values))
-    in_order = groups >= prog
+    in_order = groups == prog
     counted = jnp.ones_like(in_order)
     finite = jnp.ones(in_order.shape[1], bool)
     if task_potential is not None:
@@ -63,7 +70,7 @@ def option_use(
         counted = jnp.arange(phi.shape[0])[:, None] <= jnp.argmax(reached, axis=0)
         finite = jnp.all(jnp.isfinite(phi), axis=0)  # a NaN episode is not partitioned
     return {
-        "on_task": np.asarray(jnp.mean(groups == prog, axis=0)),
+        "on_task": np.asarray(jnp.mean(in_order, axis=0)),
         "partitioned_whole": np.asarray(jnp.all(in_order, axis=0)),
         "partitioned": np.asarray(jnp.all(in_order | ~counted, axis=0) & finite),
     }

@@ -403,6 +403,13 @@ def test_progress_and_groups(env):
     np.testing.assert_array_equal(progress(task, sv), [0, 1, 2])
     use = option_use(task, jnp.array([[0], [2], [0]]), sv[:, None])
     np.testing.assert_array_equal(use["partitioned"], [False])  # option 0 after switch 2 is on
+    # An option ahead of the progress (option 2 before switch 1 is on: the thesis's "grasping
+    # realized by the pulling option") breaks the partition too; on task only at steps 1 and 2.
+    use = option_use(task, jnp.array([[2], [2], [4]]), sv[:, None])
+    np.testing.assert_array_equal(use["partitioned"], [False])
+    np.testing.assert_allclose(use["on_task"], [2 / 3])
+    use = option_use(task, jnp.array([[0], [2], [4]]), sv[:, None])
+    np.testing.assert_array_equal(use["partitioned"], [True])
     # With the potentials of the states reached: episode 0 returns to option 0 after its maximum
     # (the chain's wrap at a finished task), episode 1 before it (on the way).
     # Episode 2 levels off and creeps on (as tanh potentials do): the lap during the creep comes

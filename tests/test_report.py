@@ -108,6 +108,8 @@ def test_claim_verdicts_follow_the_numbers():
     rows = {c: (v, e) for c, v, e in report.claims(report.summarize(flat, last=1))}
     verdict, evidence = rows["door: all agents reach similar asymptotic potential"]
     assert verdict == "undetermined" and "no agent reached 80 % of the bound" in evidence
+    verdict, evidence = rows["door: the options agents learn faster than SAC"]
+    assert verdict == "undetermined" and "no agent reached 80 % of the bound" in evidence
     # Nor are finals far apart there: every agent may still be learning.
     flat[0] = _run("door", "options-chain", np.full((10, 2), 60.0), np.zeros((10, 2)), 0.9)
     rows = {c: (v, e) for c, v, e in report.claims(report.summarize(flat, last=1))}
