@@ -6,6 +6,8 @@ of the same length (compile + first run) that it continues from, so with the def
 every timed window holds exactly one batch auto-reset, as training would.
 dm_control: `suite.load("manipulator", "bring_ball")` stepped with random actions, in one
 process and in one process per core (multiprocessing); skipped when dm_control is missing.
+The door's reference is robosuite's own Door (Jaco, OSC_POSE, 10 physics steps per action,
+`benchmarks.door_reference.throughput`) in one process; skipped when robosuite is missing.
 
     python -m benchmarks.env_throughput --model-dir exported_model/ --num-envs 256 1024 4096
     python -m envs.bring_ball.model --export exported_model/   # on a machine with dm_control
@@ -118,18 +120,41 @@ def record(rows: list[dict], out: pathlib.Path | None) -> None:
         print(f"\nappended {len(rows)} lines to {out}")
 
 
+DEFAULT_CONFIGS = {"bring_ball": ("fast", "fidelity"), "door": ("fast", "thesis")}
+
+
+def _physics_configs(env: str) -> list[str]:
+    if env == "bring_ball":
+        from envs.bring_ball.model import PHYSICS
+    else:
+        from envs.door.model import PHYSICS
+    return sorted(PHYSICS)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="bring_ball", choices=["bring_ball", "door"])
     parser.add_argument("--num-envs", type=int, nargs="+", default=list(DEFAULT_NUM_ENVS))
-    parser.add_argument("--configs", nargs="*", default=["fast", "fidelity"], help="none: skip MJX")
+    parser.add_argument(
+        "--configs", nargs="*", default=None,
+        help="physics configs (default bring_ball: fast fidelity; door: fast thesis); none: no MJX",
+    )  # fmt: skip
     parser.add_argument("--steps", type=int, default=500, help="steps per timed scan")
     parser.add_argument("--model-dir", default=None, help="exported model (no dm_control needed)")
-    parser.add_argument("--dm-control-steps", type=int, default=2000, help="per process; 0: skip")
+    parser.add_argument(
+        "--reference-steps", "--dm-control-steps", dest="reference_steps", type=int, default=2000,
+        help="steps per process of the CPU reference (dm_control; robosuite for the door); 0: skip",
+    )  # fmt: skip
     parser.add_argument("--dm-control-procs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS)
     parser.add_argument("--no-record", action="store_true", help="print only")
     args = parser.parse_args(argv)
+    physics_configs = _physics_configs(args.env)
+    if args.configs is None:
+        args.configs = list(DEFAULT_CONFIGS[args.env])
+    unknown = [c for c in args.configs if c not in physics_configs]
+    if unknown:  # before anything compiles
+        parser.error(f"{args.env} has no physics config {unknown}; choose from {physics_configs}")
 
     base = {
         "benchmark": "env_throughput",
@@ -147,16 +172,25 @@ def main(argv: list[str] | None = None) -> None:
             append(rows[-1], None if args.no_record else args.out)
             print(f"{physics} num_envs={n}: {value:,.0f} env steps/s", flush=True)
 
-    if args.env != "bring_ball":
-        pass  # the robosuite reference is benchmarks/door_reference.py
-    elif args.dm_control_steps > 0 and importlib.util.find_spec("dm_control") is not None:
+    reference = "dm_control" if args.env == "bring_ball" else "robosuite"
+    if args.reference_steps > 0 and importlib.util.find_spec(reference) is not None:
         cpu = cpu_name()
-        for procs, name in ((1, "dm_control-1proc"), (args.dm_control_procs, "dm_control-Nproc")):
-            value = dm_control_steps_per_second(procs, args.dm_control_steps)
+        if args.env == "bring_ball":
+            runs = [(1, "dm_control-1proc"), (args.dm_control_procs, "dm_control-Nproc")]
+        else:
+            runs = [(1, "robosuite-1proc")]
+        for procs, name in runs:
+            if args.env == "bring_ball":
+                value = dm_control_steps_per_second(procs, args.reference_steps)
+            else:
+                from benchmarks.door_reference import throughput
+
+                value = throughput(args.reference_steps)
             rows.append({**base, "config": name, "num_envs": procs, "value": value, "device": cpu})
             append(rows[-1], None if args.no_record else args.out)
-    elif args.dm_control_steps > 0:
-        print("dm_control is not installed: skipping the dm_control comparison")
+            print(f"{name}: {value:,.0f} env steps/s", flush=True)
+    elif args.reference_steps > 0:
+        print(f"{reference} is not installed: skipping the {reference} comparison")
     record(rows, None if args.no_record else args.out)
 
 
