@@ -182,6 +182,8 @@ def with_saved_overrides(args: Args, saved: dict | None) -> Args:
         section, field = name.split(".")
         if section == "AgentConfig" and field in agent:
             trained[field] = agent[field]
+    if agent.get("execution", "options-chain") != "options-chain":
+        trained.pop("kappa", None)  # runs before κ resolved to 0 for them recorded an unused κ
 
     def merged(given: tuple[str, ...], old: dict) -> tuple[str, ...]:
         now = {item.split("=", 1)[0] for item in given}
@@ -231,6 +233,14 @@ def build(env_name: str, args: Args):
         raise SystemExit(f"error: --physics: {env_name!r} has no physics configs")
     env_cfg = env_overrides(args.env_override)
     agent_cfg = parse_overrides(args.override)
+    kappa = agent_cfg.get("kappa", 0.0)
+    if args.agent != "options-chain" and any(
+        isinstance(k, int | float) and k != 0 for k in np.ravel(np.asarray(kappa, object))
+    ):
+        raise SystemExit(
+            f"error: kappa: {args.agent} has no termination entropy (option-critic omits it, "
+            f"Chapter 4; sac has no terminations), got kappa={agent_cfg['kappa']!r}"
+        )
     try:
         env = envs.make_simulated(env_name, args.physics, args.models, **env_cfg)
         agent = preset(env_name, args.preset, args.agent, **agent_cfg)

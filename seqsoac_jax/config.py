@@ -66,7 +66,10 @@ class AgentConfig:
     critic_lr: PerOption = 3e-5
     termination_lr: PerOption = 5e-7
     alpha: PerOption = 1e-3  # actor entropy coefficient α_ω
-    kappa: PerOption = 0.5  # termination entropy coefficient κ_ω (0 under option-critic)
+    # Termination entropy coefficient κ_ω (Eq. 3.9). Option-critic omits it (Chapter 4: its π_Ω
+    # can re-pick the option a β near 0.5 ends) and SAC has no terminations: for them it
+    # resolves to 0, so that the recorded config is the one that trains.
+    kappa: PerOption = 0.5
     option_temperature: float = 1.0  # softmax over option values (option-critic)
     batch_size: int = 256  # per option, per gradient step
     buffer_size: int = 100_000  # per option
@@ -90,6 +93,10 @@ class AgentConfig:
                 raise ValueError(f"{n} must be a non-empty tuple of positive sizes, got {h}")
         _check_positive(self, ("actor_lr", "critic_lr", "termination_lr", "option_temperature"))
         _check_positive(self, ("alpha", "kappa"), allow_zero=True)
+        if self.execution != "options-chain":
+            k = self.kappa
+            zero = tuple(0.0 for _ in k) if isinstance(k, tuple) else 0.0
+            object.__setattr__(self, "kappa", zero)
         for n in ("batch_size", "buffer_size", "updates_per_step"):
             if getattr(self, n) <= 0:
                 raise ValueError(f"{n} must be positive, got {getattr(self, n)}")

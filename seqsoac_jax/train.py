@@ -102,10 +102,7 @@ class Learner:
             agent.termination_hidden,
         )
         self.alpha = jnp.array(per_option(agent.alpha, n, "alpha"))
-        kappa = per_option(agent.kappa, n, "kappa")
-        if agent.execution != "options-chain":
-            kappa = (0.0,) * n  # option-critic omits termination entropy (Chapter 4); sac has none
-        self.kappa = jnp.array(kappa)
+        self.kappa = jnp.array(per_option(agent.kappa, n, "kappa"))  # 0 but for the chain
         self.lr = {
             "actor": jnp.array(per_option(agent.actor_lr, n, "actor_lr")),
             "critic": jnp.array(per_option(agent.critic_lr, n, "critic_lr")),

@@ -67,6 +67,8 @@ def test_thesis_presets_are_the_hyperparameter_tables(env, execution):
     assert cfg.execution == execution
     table = SAC_TABLES[env] if execution == "sac" else OPTIONS_TABLES[env]
     for name, value in table.items():
+        if name == "kappa" and execution == "option-critic":
+            value = (0.0, 0.0, 0.0)  # Chapter 4: option-critic omits termination entropy
         assert getattr(cfg, name) == value, name
     if execution != "sac":
         reach, _, last = cfg.actor_lr

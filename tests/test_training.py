@@ -128,6 +128,8 @@ def test_resume_gives_the_same_run(tmp_path):
         (Args(override=("max_grad_norm=-1",)), "max_grad_norm must be > 0 or None"),
         (Args(override=("learning_starts=999999",)), r"learning_starts must be in \[0, buffer"),
         (Args(override=("execution=sac",)), "is --agent, not an override"),
+        (Args(agent="option-critic", override=("kappa=0.3",)), "option-critic has no termination"),
+        (Args(agent="sac", override=("kappa=(0, 0.1)",)), "sac has no termination entropy"),
         (Args(override=("batch_size",)), "not of the form key=value"),
         (Args(checkpoint_every=0), "--checkpoint-every must be >= 1"),
         (Args(physics="fidelity"), "'switches' has no physics configs"),
