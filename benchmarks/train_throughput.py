@@ -105,7 +105,9 @@ def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
         action_repeat=1,
         normalize_observations=False,
     )
-    return {"env_steps_per_s": max(sps) if sps else float("nan"), "grad_steps_per_s": float("nan")}
+    rate = max(sps) if sps else float("nan")
+    # One gradient step per vectorised env step (grad_updates_per_step=1), as ours.
+    return {"env_steps_per_s": rate, "grad_steps_per_s": rate / num_envs}
 
 
 def main():

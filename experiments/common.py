@@ -419,7 +419,10 @@ def main(env_name: str, defaults: Args | None = None) -> str:
                 train_s += dt
                 m = seed_means(metrics)
                 m["perf/env_steps_per_s"] = steps_per_chunk * cfg.num_seeds / dt
-                m["perf/grad_steps_per_s"] = cfg.chunk_steps * learner.agent.updates_per_step / dt
+                # Gradient steps per option taken (none before an option's learning_starts),
+                # over all seeds, per second.
+                updates = np.sum(metrics["train/updates"]) / learner.num_options
+                m["perf/grad_steps_per_s"] = float(updates) / dt
                 m["perf/compile_s"] = compile_s
                 m["perf/train_s"] = train_s  # training wall-clock so far, resumed runs included
                 if logger is not None:
