@@ -68,7 +68,7 @@ def time_learner(env, env_name, agent_name, num_envs, batch, chunk_steps, chunks
 
 
 def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
-    from envs.brax_adapter import BraxEnv, brax_jax_compat
+    from envs.brax_adapter import BraxEnv, brax_jax_compat, wrap_for_training
 
     brax_jax_compat()
     from brax.training.agents.sac import train as brax_sac
@@ -92,6 +92,7 @@ def time_brax_sac(env, num_envs, batch, chunk_steps, chunks):
     total = chunks * chunk_steps * num_envs
     brax_sac.train(
         environment=adapter,
+        wrap_env_fn=wrap_for_training,  # fresh resets, as ours (not the first state replayed)
         num_timesteps=total * 2,
         episode_length=env.episode_length,
         num_envs=num_envs,

@@ -10,8 +10,11 @@ metrics and info.
 Brax's AutoResetWrapper resets by copying the *first* state of the batch's episode back
 (`first_pipeline_state`) without touching `info`, so `info["stage_values"]` would still hold the
 finished episode's values. `step` therefore recomputes the stage values of s from the
-`pipeline_state` it is given, which keeps the reward right after such a reset. (That wrapper
-also reuses one initial state per env, the pitfall DESIGN.md warns of; our BatchedEnv does not.)
+`pipeline_state` it is given, which keeps the reward right after such a reset. That wrapper
+also replays one initial state per env, the pitfall DESIGN.md warns of: `wrap_for_training`
+(pass it as the trainers' `wrap_env_fn`) puts `ResamplingAutoReset` in its place, which starts
+each finished episode from a fresh reset, as our BatchedEnv does, at the same cost (one batched
+reset, under a `cond`, at the steps where an episode ends).
 
 Brax's APG differentiates through `step`: bring_ball's `fidelity` and the door's `thesis` and
 `robosuite` physics run MJX's line search as a `while_loop` (envs/mjx_linesearch.py), which has
@@ -24,6 +27,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env as _BraxBase
 from brax.envs.base import State as BraxState
+from brax.envs.wrappers import training as _training
 
 from envs.base import Env, State
 
@@ -63,6 +67,58 @@ class BraxEnv(_BraxBase):
     @property
     def backend(self) -> str:
         return "mjx"
+
+
+class ResamplingAutoReset(_training.Wrapper):
+    """Brax's AutoResetWrapper with a fresh reset for each finished episode (a new key per env
+    and episode) instead of the episode's first state. The step that ends an episode keeps its
+    own `done` and `truncation` (Brax's SAC drops truncated transitions from its critic loss, so
+    the reset obs it sees as s' there is never learnt from), as with Brax's wrapper."""
+
+    _OWN = ("steps", "truncation", "episode_done", "episode_metrics", "reset_key")
+
+    def reset(self, rng: jax.Array) -> BraxState:
+        state = self.env.reset(rng)
+        state.info["reset_key"] = jax.vmap(lambda k: jax.random.fold_in(k, 1))(rng)
+        return state
+
+    def step(self, state: BraxState, action: jax.Array) -> BraxState:
+        if "steps" in state.info:
+            state.info.update(steps=jnp.where(state.done, 0, state.info["steps"]))
+        state = self.env.step(state.replace(done=jnp.zeros_like(state.done)), action)
+
+        def fresh(s: BraxState) -> BraxState:
+            keys = jax.vmap(jax.random.split)(s.info["reset_key"])
+            new = self.env.reset(keys[:, 0])
+            done = s.done.astype(bool)
+
+            def pick(x, y):
+                return jnp.where(done.reshape(done.shape + (1,) * (x.ndim - 1)), x, y)
+
+            info = dict(s.info)
+            for k, v in new.info.items():
+                if k not in self._OWN and k in info:
+                    info[k] = jax.tree.map(pick, v, info[k])
+            info["reset_key"] = pick(keys[:, 1], s.info["reset_key"])
+            return s.replace(
+                pipeline_state=jax.tree.map(pick, new.pipeline_state, s.pipeline_state),
+                obs=pick(new.obs, s.obs),
+                info=info,
+            )
+
+        return jax.lax.cond(jnp.any(state.done), fresh, lambda s: s, state)
+
+
+def wrap_for_training(
+    env, episode_length: int = 1000, action_repeat: int = 1, randomization_fn=None
+):
+    """Brax's `envs.training.wrap` with `ResamplingAutoReset` for its AutoResetWrapper: the
+    trainers' `wrap_env_fn`, so that Brax's agents see the reset distribution ours do."""
+    if randomization_fn is None:
+        env = _training.VmapWrapper(env)
+    else:
+        env = _training.DomainRandomizationVmapWrapper(env, randomization_fn)
+    return ResamplingAutoReset(_training.EpisodeWrapper(env, episode_length, action_repeat))
 
 
 def brax_jax_compat() -> None:

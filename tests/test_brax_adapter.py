@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from envs.brax_adapter import BraxEnv, brax_jax_compat
+from envs.brax_adapter import BraxEnv, brax_jax_compat, wrap_for_training
 from envs.switches import Switches
 
 
@@ -35,6 +35,41 @@ def test_flat_reward_telescopes_across_braxs_auto_reset():
         np.testing.assert_allclose(summed, potentials[(episode + 1) * length - 1] - phi0, atol=1e-4)
 
 
+def test_resampling_auto_reset_starts_each_episode_afresh():
+    """`wrap_for_training` (the trainers' `wrap_env_fn`): an episode ends with done and
+    truncation set, and the next starts from a fresh reset, not from the first episode's state
+    (Brax's own AutoResetWrapper's replay); each episode's rewards telescope from its start."""
+    length, n = 10, 4
+    inner = Switches()
+    env = wrap_for_training(BraxEnv(inner), episode_length=length)
+    state = env.reset(jax.random.split(jax.random.PRNGKey(0), n))
+    step = jax.jit(env.step)
+    keys = jax.random.split(jax.random.PRNGKey(1), 3 * length)
+    starts, rewards, potentials, done, trunc = [state.pipeline_state], [], [], [], []
+    for t, k in enumerate(keys):
+        state = step(state, jax.random.uniform(k, (n, 3), minval=-1.0, maxval=1.0))
+        rewards.append(np.asarray(state.reward))
+        potentials.append(np.asarray(state.metrics["task_potential"]))
+        done.append(np.asarray(state.done))
+        trunc.append(np.asarray(state.info["truncation"]))
+        if (t + 1) % length == 0:
+            starts.append(state.pipeline_state)
+    done, trunc = np.array(done), np.array(trunc)
+    ends = np.arange(length - 1, 3 * length, length)
+    np.testing.assert_array_equal(done[ends], 1.0)
+    np.testing.assert_array_equal(trunc[ends], 1.0)
+    assert done.sum() == 3 * n  # only there
+    layouts = [np.stack([np.asarray(s["switch_1"]), np.asarray(s["flag"])], 1) for s in starts]
+    for a in range(len(layouts)):
+        for b in range(a):  # every env's every episode has a layout of its own
+            assert np.abs(layouts[a] - layouts[b]).max(axis=(1, 2)).min() > 1e-3, (a, b)
+    phi = [np.asarray(jax.vmap(inner.task.potential)(s)) for s in starts]
+    rewards, potentials = np.array(rewards), np.array(potentials)
+    for e in range(3):
+        summed = rewards[e * length : (e + 1) * length].sum(0)
+        np.testing.assert_allclose(summed, potentials[ends[e]] - phi[e], atol=1e-4)
+
+
 @pytest.mark.parametrize("agent", ["ppo", "sac"])
 def test_braxs_trainers_train_on_the_adapter(agent):
     brax_jax_compat()
@@ -42,6 +77,7 @@ def test_braxs_trainers_train_on_the_adapter(agent):
     evals = []
     common = dict(
         environment=env,
+        wrap_env_fn=wrap_for_training,
         episode_length=env.env.episode_length,
         num_envs=16,
         num_evals=2,
