@@ -21,7 +21,7 @@ from seqsoac_jax.evaluation import (
     undone,
 )
 from seqsoac_jax.networks import bernoulli_entropy
-from seqsoac_jax.options import AgentSpec, chain_next, next_option, option_policy
+from seqsoac_jax.options import AgentSpec, chain_next, first_option, next_option, option_policy
 from seqsoac_jax.tasks import option_reward_from_subtask_rewards
 from seqsoac_jax.train import Learner
 
@@ -165,6 +165,39 @@ def test_option_critic_samples_from_the_softmax_over_option_values(env):
     np.testing.assert_allclose(freq, option_policy(values, 0.7), atol=0.015)
 
 
+def test_episodes_start_in_the_chains_first_option_or_one_from_pi_omega(env):
+    """Reset: the chain starts every episode in its first option whatever the option values;
+    option-critic picks from π_Ω's softmax (its argmax in evaluation). In training, the
+    episode after an auto-reset starts there, whichever option the last one ended in."""
+    values = jnp.broadcast_to(jnp.array([1.0, 0.0, 2.0, -1.0, 0.5]), (20000, 5))
+    key = jax.random.PRNGKey(4)
+    chain = AgentSpec.from_env(env, "options-chain")
+    np.testing.assert_array_equal(first_option(chain, values, key), 0)
+    oc = AgentSpec.from_env(env, "option-critic")
+    freq = np.bincount(np.asarray(first_option(oc, values, key, 0.7)), minlength=5) / 20000
+    np.testing.assert_allclose(freq, option_policy(values[0], 0.7), atol=0.015)
+    np.testing.assert_array_equal(first_option(oc, values, key, greedy=True), 2)
+
+    short = Switches(episode_length=6)
+    lr = Learner(short, AgentConfig(**TINY), TrainConfig(num_envs=16, chunk_steps=3))
+    ts = lr.init(jax.random.PRNGKey(0))
+    # β = σ(10) at every state: every option hands on at every step.
+    term = ts.params["termination"]["params"]
+    term = {
+        **term,
+        "Dense_1": {
+            "kernel": term["Dense_1"]["kernel"] * 0,
+            "bias": term["Dense_1"]["bias"] * 0 + 10,
+        },
+    }
+    ts = ts.replace(params={**ts.params, "termination": {"params": term}})
+    chunk = jax.jit(lr.chunk)
+    ts, _ = chunk(ts, jnp.int32(0))
+    np.testing.assert_array_equal(ts.option, 3)  # three hand-overs: 0 -> 1 -> 2 -> 3
+    ts, _ = chunk(ts, jnp.int32(3))  # the sixth step ended the episode (else 6 % 5 = 1)
+    np.testing.assert_array_equal(ts.option, 0)
+
+
 def test_default_action_merge(env, learner):
     obs = jnp.zeros((3, env.observation_size))
     sv = jnp.zeros((3, 5))
@@ -210,22 +243,43 @@ def test_option_critic_values_of_every_option_match_each_options_own(env):
 
 
 def test_masked_inputs_have_zero_gradient(learner):
+    """The learner's own passes see each role's observation through that role's mask: the
+    learned action dims (`act`), β (`termination_probs`) and the critic loss of Algorithm 5
+    line 11 (`value_loss_given`, d/ds only through Q(s, ω, a)) have no gradient in the masked
+    inputs, and some in the unmasked ones."""
     params = learner.init(jax.random.PRNGKey(0)).params
-    obs = jnp.ones((learner.env.observation_size,))
+    b, key = 3, jax.random.PRNGKey(1)
+    obs = jax.random.normal(key, (b, learner.env.observation_size))
+    sv = jnp.zeros((b, learner.env.task.num_stages))
+    batch = {
+        "action": jax.random.uniform(key, (b, learner.env.action_size), minval=-1, maxval=1),
+        "reward": jnp.ones((b,)),
+        "next_obs": obs[::-1],
+        "done": jnp.zeros((b,)),
+    }
+    v = jnp.ones((b,))
     for k in range(learner.num_options):
-        p = jax.tree.map(lambda x, k=k: x[k], params)
+        option = jnp.full((b,), k)
+        own = jax.tree.map(lambda x, k=k: x[k], params)
+        learned = learner.learned[k]
 
-        def actor_out(o, p=p, k=k):
-            return learner.nets.actor_dist(p["actor"], o * learner.actor_mask[k])[0].sum()
+        def actor_out(o, option=option, learned=learned):
+            return (learner.act(params, option, o, sv, key, deterministic=True) * learned).sum()
 
-        def term_out(o, p=p, k=k):
-            return learner.nets.termination_prob(p["termination"], o * learner.term_mask[k])
+        def term_out(o, option=option):
+            return learner.termination_probs(params, option, o).sum()
 
-        for fn, mask in ((actor_out, learner.actor_mask[k]), (term_out, learner.term_mask[k])):
-            g = np.asarray(jax.grad(fn)(obs))
-            assert np.all(g[np.asarray(mask) == 0] == 0.0)
-            if np.asarray(mask).any():
-                assert np.any(g[np.asarray(mask) == 1] != 0.0)
+        def critic_out(o, own=own, k=k):
+            return learner.value_loss_given(own, k, {**batch, "obs": o}, v, 2 * v)[0]
+
+        roles = [(critic_out, learner.critic_mask[k]), (term_out, learner.term_mask[k])]
+        if learner.spec.has_actor[k]:
+            roles.append((actor_out, learner.actor_mask[k]))
+        for fn, mask in roles:
+            g = np.abs(np.asarray(jax.grad(fn)(obs))).sum(0)
+            mask = np.asarray(mask)
+            assert np.all(g[mask == 0] == 0.0), (k, fn.__name__)
+            assert np.all(g[mask == 1] > 0.0), (k, fn.__name__)
 
 
 # --- replay routing and update isolation -------------------------------------------------------
