@@ -11,11 +11,11 @@ from experiments.common import Args, main
 
 DEFAULTS = Args(
     num_envs=256,
-    total_steps=256 * 20 * 4,
-    chunk_steps=20,
+    total_steps=256 * 500 * 2,  # two 500-step episodes per env: the curves have data
+    chunk_steps=100,
     preset="fast",
     physics="fast",
-    checkpoint_every=2,
+    checkpoint_every=5,
     eval_episodes=2,
 )
 

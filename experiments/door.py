@@ -12,11 +12,11 @@ from experiments.common import Args, main
 
 DEFAULTS = Args(
     num_envs=64,
-    total_steps=64 * 20 * 4,
-    chunk_steps=20,
+    total_steps=64 * 500 * 1,  # one 500-step episode per env: the curves have data
+    chunk_steps=50,
     preset="fast",
     physics="fast",
-    checkpoint_every=2,
+    checkpoint_every=5,
     eval_episodes=2,
 )
 
