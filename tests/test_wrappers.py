@@ -1,4 +1,5 @@
-"""envs.wrappers.folded_vmap: an outer vmap folds into the inner batch, values unchanged."""
+"""envs.wrappers: an outer vmap folds into the inner batch (folded_vmap); BatchedEnv's time
+limit, final state and resampling auto-reset."""
 
 from __future__ import annotations
 
@@ -39,3 +40,40 @@ def test_two_outer_vmaps_and_jit():
     got, want = jax.jit(outer)(x, scale), nested(x, scale)
     np.testing.assert_allclose(got["y"], want["y"], rtol=1e-6)
     assert got["y"].shape == (3, 2, 4)
+
+
+def test_time_limit_truncates_keeps_the_last_state_and_resamples():
+    """BatchedEnv: no episode ends before `episode_length`; at it the step is done and
+    truncated, `final_obs` / `final_stage_values` are those of the true last state (what
+    stepping the env alone gives), and each env restarts from a fresh reset, not its first
+    state, under both reset conditions (the learner's `t`, and `t` None under an outer vmap)."""
+    from envs.switches import Switches
+    from envs.wrappers import BatchedEnv
+
+    length, n = 4, 6
+    env = Switches()
+    benv = BatchedEnv(env, n, episode_length=length)
+    actions = jax.random.uniform(jax.random.PRNGKey(2), (3 * length, n, 3), minval=-1, maxval=1)
+    for use_t in (True, False):
+        state = benv.reset(jax.random.PRNGKey(0))
+        starts = [state.obs]
+        step = jax.jit(lambda s, a, t, use_t=use_t: benv.step(s, a, t if use_t else None))
+        for t in range(3 * length):
+            alone = jax.vmap(env.step)(state, actions[t])  # no time limit, no reset
+            state = step(state, actions[t], jnp.int32(t))
+            end = (t + 1) % length == 0
+            np.testing.assert_array_equal(state.done, float(end))
+            np.testing.assert_array_equal(state.info["truncation"], float(end))
+            np.testing.assert_allclose(state.info["final_obs"], alone.obs, rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(
+                state.info["final_stage_values"], alone.info["stage_values"], rtol=1e-6, atol=1e-6
+            )
+            if end:
+                assert not np.allclose(state.obs, alone.obs)  # the state moved on
+                starts.append(state.obs)
+                np.testing.assert_array_equal(state.info["step"], 0)
+            else:
+                np.testing.assert_allclose(state.obs, alone.obs, rtol=1e-6, atol=1e-6)
+        for a in range(len(starts)):
+            for b in range(a):  # every env's every episode starts from a state of its own
+                assert np.abs(starts[a] - starts[b]).max(axis=1).min() > 1e-3, (use_t, a, b)
