@@ -561,3 +561,29 @@ def test_seeds_folded_into_the_env_batch_equal_a_vmap_over_seeds():
     )
     assert ev_folded["option"].shape == (3, lr.env.episode_length, 3)
     jax.tree.map(np.testing.assert_allclose, ev_folded, ev_vmapped)
+
+
+def test_train_is_init_and_every_chunk_in_one_pure_program(env):
+    """`Learner.train(key, progress)`: the whole run as one jittable, vmappable function. Its
+    final state and stacked metrics equal init + the chunks run one by one, its progress
+    callback sees every chunk's env steps, and a vmap over keys trains independent seeds."""
+    lr = Learner(env, AgentConfig(**TINY), TrainConfig(num_envs=4, chunk_steps=5, total_steps=60))
+    assert lr.train_cfg.num_chunks == 3
+    seen = []
+    key = jax.random.PRNGKey(7)
+    ts, metrics = jax.jit(lambda k: lr.train(k, lambda s, m: seen.append(int(s))))(key)
+    jax.block_until_ready(ts)
+    assert seen == [20, 40, 60]
+    step = jax.jit(lr.chunk)
+    ref, rows = lr.init(key), []
+    for c in range(3):
+        ref, m = step(ref, jnp.int32(c * 5))
+        rows.append(m)
+    for a, b in zip(jax.tree.leaves(ts), jax.tree.leaves(ref), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(
+        metrics["train/updates"], [float(m["train/updates"]) for m in rows], rtol=1e-6
+    )
+    seeds, _ = jax.jit(jax.vmap(lr.train))(jax.random.split(key, 2))
+    theirs = jax.tree.leaves(seeds.params)[0]
+    assert theirs.shape[0] == 2 and not np.allclose(theirs[0], theirs[1])
