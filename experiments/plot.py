@@ -247,6 +247,9 @@ def main(argv=None):
     p.add_argument("--smoothing", type=int, default=5, help="running-mean window in chunks")
     a = p.parse_args(argv)
     runs = load_runs(a.runs)
+    envs_given = sorted({r["env"] for r in runs})
+    if len(envs_given) > 1:  # one figure's curves share an env's bound and title
+        raise SystemExit(f"error: plot the runs of one env at a time, got {envs_given}")
     out = a.out or os.path.join(a.runs[0], "figures")
     os.makedirs(out, exist_ok=True)
     env = runs[0]["env"]

@@ -217,3 +217,14 @@ def test_curves_count_rows_logged_before_a_metric_existed_as_nan():
     steps, vals = curves([{"agent": "a", "group": "a", "rows": rows}], "k")["a"]
     assert steps.tolist() == [10, 20]
     np.testing.assert_array_equal(vals, [[np.nan, 1.0], [np.nan, 2.0]])
+
+
+def test_plot_refuses_runs_of_several_envs(monkeypatch, tmp_path):
+    """A figure's curves share one env's bound and title: runs of two envs are one clear error."""
+    from experiments import plot
+
+    flat = np.zeros((3, 2))
+    runs = [_run("door", "sac", flat, flat, None), _run("bring_ball", "sac", flat, flat, None)]
+    monkeypatch.setattr(plot, "load_runs", lambda paths: runs)
+    with pytest.raises(SystemExit, match=r"one env at a time, got \['bring_ball', 'door'\]"):
+        plot.main(["a", "b", "--out", str(tmp_path)])
