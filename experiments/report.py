@@ -185,14 +185,24 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
                 verdict = _verdict(chain > oc, chain, oc)
                 evidence = f"{name}: chain {chain:.3g}, OC {oc:.3g}"
                 finals = [table[env][a]["final"] for a in pair]
-                apart = abs(finals[0] - finals[1]) > SIMILAR * table[env][pair[0]]["bound"]
-                if key == "partition" and apart and verdict != "undetermined":
+                evals = [table[env][a]["eval_max"] for a in pair]
+                limit = SIMILAR * table[env][pair[0]]["bound"]
+                apart = abs(finals[0] - finals[1]) > limit
+                # The score is the evaluation's: its episodes must be as far along too.
+                evals_apart = None not in evals and abs(evals[0] - evals[1]) > limit
+                if key == "partition" and (apart or evals_apart) and verdict != "undetermined":
                     # An agent that stops early has fewer stages to go back from: the thesis
                     # compares option use "with comparable levels of proficiency" (Section 4.1).
                     verdict = "undetermined"
-                    evidence += (
-                        f"; final potentials differ (chain {finals[0]:.1f}, OC {finals[1]:.1f})"
-                    )
+                    if apart:
+                        evidence += (
+                            f"; final potentials differ (chain {finals[0]:.1f}, OC {finals[1]:.1f})"
+                        )
+                    else:
+                        evidence += (
+                            f"; evaluation max potentials differ (chain {evals[0]:.1f}, "
+                            f"OC {evals[1]:.1f})"
+                        )
                 out.append((claim, verdict, evidence))
             else:
                 out.append((claim, "not run", "needs options-chain and option-critic runs"))

@@ -125,6 +125,18 @@ def test_claim_verdicts_follow_the_numbers():
     verdict, evidence = rows["door: the chain's option use is cleaner than option-critic's"]
     assert verdict == "undetermined" and "final potentials differ" in evidence
 
+    # Nor when the training finals agree but the evaluation, where the score is measured, stalls
+    # for one of them (its episodes never reach the later stages).
+    runs = _door_runs()
+    runs[0]["eval_summary"]["eval/max_task_potential"] = 45.0
+    runs[1]["eval_summary"]["eval/max_task_potential"] = 24.6
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+    verdict, evidence = rows["door: the chain's option use is cleaner than option-critic's"]
+    assert verdict == "undetermined" and "evaluation max potentials differ" in evidence
+    runs[1]["eval_summary"]["eval/max_task_potential"] = 40.0
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+    assert rows["door: the chain's option use is cleaner than option-critic's"][0] == "reproduced"
+
 
 def test_runs_scored_before_the_windowed_partition_count_as_whole_episode():
     runs = _door_runs()
