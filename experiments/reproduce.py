@@ -26,6 +26,26 @@ from seqsoac_jax.config import EXECUTION_MODELS as AGENTS
 REFERENCE_PHYSICS = {"bring_ball": "fidelity", "door": "thesis"}
 
 
+CHAIN_ONLY = ("kappa",)  # settings only the chain has (option-critic omits κ, sac terminates never)
+
+
+def _for_agent(extra: list[str], agent: str) -> list[str]:
+    """The arguments for one agent's run: `--override` items of the chain's own settings
+    (CHAIN_ONLY) are left out of the other agents' runs, which refuse them, so that an ablation
+    of the chain (`--override kappa=0.1`) still trains the baselines beside it."""
+    if agent == "options-chain":
+        return list(extra)
+    out, in_override = [], False
+    for x in extra:
+        if x.startswith("--"):
+            in_override = x == "--override"
+        elif in_override and x.split("=", 1)[0] in CHAIN_ONLY:
+            print(f"note: {x} is the options chain's alone: not passed to {agent}")
+            continue
+        out.append(x)
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         description=" ".join(__doc__.split("\n\n")[0].split()),
@@ -75,7 +95,7 @@ def main(argv=None) -> int:
         cmd += ["--seeds", str(a.seeds), "--num-envs", str(a.num_envs)]
         cmd += ["--total-steps", str(a.total_steps), "--time-limit", str(a.time_limit)]
         cmd += ["--preset", preset, "--out", a.out, "--chunk-steps", str(a.chunk_steps)]
-        cmd += ["--checkpoint-every", str(a.checkpoint_every), *extra]
+        cmd += ["--checkpoint-every", str(a.checkpoint_every), *_for_agent(extra, agent)]
         if check != "none":
             cmd += ["--check-physics", check]
         log = open(os.path.join(a.out, f"{a.env}__{agent}.log"), "w")

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from experiments import evaluate, plot, report
-from experiments.common import Args, main
+from experiments.common import Args, build, main
 from seqsoac_jax import checkpoint
 
 
@@ -327,6 +327,25 @@ def test_first_ctrl_c_stops_after_the_chunk_in_flight_with_its_checkpoint(tmp_pa
     assert checkpoint.latest(run).endswith("ckpt_00000003")  # chunk 3 finished and saved
     rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl"))]
     assert [r["env_steps"] for r in rows] == [40, 80, 120]
+
+
+def test_reproduce_passes_the_chains_own_settings_to_the_chain_alone():
+    """An ablation of κ (`--override kappa=0.1`) trains the baselines beside it: they refuse a
+    κ (option-critic omits it, sac has no terminations), so their runs go without it."""
+    from experiments.reproduce import _for_agent
+
+    extra = ["--models", "m", "--override", "kappa=0.1", "batch_size=8", "--video"]
+    assert _for_agent(extra, "options-chain") == extra
+    for agent in ("option-critic", "sac"):
+        assert _for_agent(extra, agent) == [
+            "--models",
+            "m",
+            "--override",
+            "batch_size=8",
+            "--video",
+        ]
+    with pytest.raises(SystemExit, match="option-critic has no termination entropy"):
+        build("switches", Args(agent="option-critic", override=("kappa=0.1",)))
 
 
 def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
