@@ -30,6 +30,7 @@ from brax.envs.base import State as BraxState
 from brax.envs.wrappers import training as _training
 
 from envs.base import Env, State
+from envs.wrappers import TRANSITION_KEYS
 
 
 class BraxEnv(_BraxBase):
@@ -75,7 +76,9 @@ class ResamplingAutoReset(_training.Wrapper):
     own `done` and `truncation` (Brax's SAC drops truncated transitions from its critic loss, so
     the reset obs it sees as s' there is never learnt from), as with Brax's wrapper."""
 
-    _OWN = ("steps", "truncation", "episode_done", "episode_metrics", "reset_key")
+    # Brax's episode bookkeeping, and the entries that describe the transition s -> s' rather
+    # than the state (envs.wrappers.TRANSITION_KEYS, which our BatchedEnv keeps too).
+    _OWN = ("steps", "episode_done", "episode_metrics", "reset_key", *TRANSITION_KEYS)
 
     def reset(self, rng: jax.Array) -> BraxState:
         state = self.env.reset(rng)

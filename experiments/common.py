@@ -203,7 +203,11 @@ def resume_changes(saved: dict, now: dict) -> list[str]:
     for name in checkpoint.MAY_CHANGE_ON_RESUME:
         section, field = name.split(".")
         old, new = saved.get(section, {}).get(field), now.get(section, {}).get(field)
-        if name != "Run.agent_overrides" and old != new:
+        unused = name == "AgentConfig.kappa" and now.get(section, {}).get("execution") not in (
+            None,
+            "options-chain",
+        )  # runs before κ resolved to 0 for option-critic and sac recorded one they never used
+        if name != "Run.agent_overrides" and old != new and not unused:
             out.append(f"{name} {old!r} -> {new!r}")
     return out
 

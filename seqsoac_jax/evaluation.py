@@ -14,7 +14,7 @@ done (behind), and none acts before the gates of its group are open (ahead, the 
 the grasp). A chain that loses the grasp and hands on to reach at once stays partitioned: β is
 evaluated at s', so the next option acts at the ungrasped state. Reach and grasp share group 0
 (no gate between them), so their order within it is not scored.
-It counts the steps until the episode first comes within 0.1 % of its maximum task potential,
+The score counts the steps until the episode first comes within 0.1 % of its maximum task potential,
 where the task is as done as it gets in that episode. Past that point the options chain still
 wraps from its last option to the first whenever the last one terminates (Section 3.2 provides
 the wrap for recovery; at a finished task no option can add anything, so the entropy term of

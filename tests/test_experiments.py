@@ -461,3 +461,19 @@ def test_compile_cache_folder_default_env_and_none(tmp_path, monkeypatch):
         assert jax.config.jax_compilation_cache_dir == str(tmp_path / "given")
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_resuming_a_run_that_recorded_an_unused_kappa(tmp_path):
+    """Runs of option-critic and sac written before κ resolved to 0 for them recorded the
+    preset's κ: a resume neither carries it over (the CLI would refuse it) nor reports it as a
+    change; the chain's κ stays the checkpoint's, and a change of it is reported."""
+    from experiments.common import resume_changes, with_saved_overrides
+
+    (tmp_path / "config.json").write_text(json.dumps({"Run": {"agent_overrides": {}}}))
+    for agent, kept in (("option-critic", False), ("options-chain", True)):
+        saved = {"AgentConfig": {"execution": agent, "kappa": [0.5, 0.5, 0.5], "actor_lr": 1e-4}}
+        args = with_saved_overrides(Args(agent=agent, resume=str(tmp_path)), saved)
+        assert ("kappa=[0.5, 0.5, 0.5]" in args.override) == kept
+        assert "actor_lr=0.0001" in args.override
+        now = {"AgentConfig": {"execution": agent, "kappa": [0.0, 0.0, 0.0], "actor_lr": 1e-4}}
+        assert bool(resume_changes(saved, now)) == kept

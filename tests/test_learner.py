@@ -584,6 +584,10 @@ def test_train_is_init_and_every_chunk_in_one_pure_program(env):
     np.testing.assert_allclose(
         metrics["train/updates"], [float(m["train/updates"]) for m in rows], rtol=1e-6
     )
-    seeds, _ = jax.jit(jax.vmap(lr.train))(jax.random.split(key, 2))
+    keys = jax.random.split(key, 2)
+    seeds, _ = jax.jit(jax.vmap(lr.train))(keys)
+    alone, _ = jax.jit(lr.train)(keys[1])  # each seed is the run of its own key
+    for a, b in zip(jax.tree.leaves(seeds.params), jax.tree.leaves(alone.params), strict=True):
+        np.testing.assert_allclose(np.asarray(a[1]), np.asarray(b), rtol=1e-4, atol=1e-5)
     theirs = jax.tree.leaves(seeds.params)[0]
-    assert theirs.shape[0] == 2 and not np.allclose(theirs[0], theirs[1])
+    assert not np.allclose(theirs[0], theirs[1])

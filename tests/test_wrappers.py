@@ -77,3 +77,18 @@ def test_time_limit_truncates_keeps_the_last_state_and_resamples():
         for a in range(len(starts)):
             for b in range(a):  # every env's every episode starts from a state of its own
                 assert np.abs(starts[a] - starts[b]).max(axis=1).min() > 1e-3, (use_t, a, b)
+
+    # Under an outer vmap (seeds) with `t` None the condition is batched: the reset branch is
+    # vmapped plainly. Each seed's batch ends and resamples as one alone does.
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    state = jax.vmap(benv.reset)(keys)
+    step = jax.jit(jax.vmap(lambda s, a: benv.step(s, a, None), in_axes=(0, None)))
+    for t in range(length):
+        state = step(state, actions[t])
+    np.testing.assert_array_equal(state.info["truncation"], 1.0)
+    np.testing.assert_array_equal(state.info["step"], 0)
+    alone = benv.reset(keys[1])
+    for t in range(length):
+        alone = benv.step(alone, actions[t], jnp.int32(t))
+    np.testing.assert_allclose(state.obs[1], alone.obs, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(state.info["final_obs"][1], alone.info["final_obs"], atol=1e-6)
