@@ -25,7 +25,13 @@ import numpy as np
 import envs
 from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import EXECUTION_MODELS, TrainConfig, check_compatible, to_json
-from seqsoac_jax.evaluation import option_use, switch_gains, switching, undone
+from seqsoac_jax.evaluation import (
+    PARTITION_VERSION,
+    option_use,
+    switch_gains,
+    switching,
+    undone,
+)
 from seqsoac_jax.presets import preset
 from seqsoac_jax.train import Learner
 
@@ -734,6 +740,7 @@ def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key
         "eval/episode_return": float(traj["return"].mean()),
         "eval/partition_score": partition("partitioned"),
         "eval/partition_score_whole_episode": partition("partitioned_whole"),
+        "eval/partition_version": PARTITION_VERSION,
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
         "eval/switching": switch,

@@ -88,6 +88,11 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 else:  # evaluated before the windowed score: its score is the whole episode's
                     whole.append(e.get("eval/partition_score"))
             partition, whole = ([x for x in v if x is not None] for v in (partition, whole))
+            versions = sorted(
+                {e.get("eval/partition_version", 1) for e in filter(None, evals)}
+                if partition or whole
+                else set()
+            )
             eval_max = [
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e
             ]
@@ -102,6 +107,8 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 "partition": float(np.mean(partition)) if partition else None,
                 "partition_whole": float(np.mean(whole)) if whole else None,
                 "eval_max": float(np.mean(eval_max)) if eval_max else None,
+                # The partition score's definitions among the runs (seqsoac_jax.evaluation).
+                "partition_versions": versions,
                 "final_return": final_return,
                 "bound": bound,
             }
@@ -190,7 +197,13 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
                 apart = abs(finals[0] - finals[1]) > limit
                 # The score is the evaluation's: its episodes must be as far along too.
                 evals_apart = None not in evals and abs(evals[0] - evals[1]) > limit
-                if key == "partition" and (apart or evals_apart) and verdict != "undetermined":
+                versions = {v for a in pair for v in table[env][a].get("partition_versions", [])}
+                if key == "partition" and len(versions) > 1 and verdict != "undetermined":
+                    # Scores of two definitions (an evaluation before the score also counted
+                    # the options ahead of the progress): evaluate the runs again.
+                    verdict = "undetermined"
+                    evidence += f"; scores of partition definitions {sorted(versions)}"
+                elif key == "partition" and (apart or evals_apart) and verdict != "undetermined":
                     # An agent that stops early has fewer stages to go back from: the thesis
                     # compares option use "with comparable levels of proficiency" (Section 4.1).
                     verdict = "undetermined"

@@ -32,6 +32,9 @@ from seqsoac_jax.options import chain_next, option_policy
 from seqsoac_jax.tasks import SequentialTask
 
 MAX_TOLERANCE = 1e-3  # "at the maximum": within 0.1 % of it
+# The partition score's definition, recorded beside it: 1 counted only the options behind the
+# progress (before 2026-12-21); 2 also those ahead of it. Scores of two definitions never compare.
+PARTITION_VERSION = 2
 
 
 def option_groups(task: SequentialTask) -> np.ndarray:

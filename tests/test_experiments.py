@@ -79,6 +79,7 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch, capsys):
 
     summary = evaluate.main([run, "--video", "--episodes", "2"])
     assert 0.0 <= summary["eval/partition_score"] <= 1.0
+    assert summary["eval/partition_version"] == 2  # the definition it was scored by
     assert any(f.startswith("eval_episode.") for f in os.listdir(run))
     switching = summary["eval/switching"]  # per option in use: its steps by progress at s'
     used = {name for name, rows in switching.items() if rows}

@@ -136,6 +136,14 @@ def test_claim_verdicts_follow_the_numbers():
     runs[1]["eval_summary"]["eval/max_task_potential"] = 40.0
     rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
     assert rows["door: the chain's option use is cleaner than option-critic's"][0] == "reproduced"
+    # A run evaluated under the current definition against one under the former: no verdict.
+    runs[0]["eval_summary"]["eval/partition_version"] = 2
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+    verdict, evidence = rows["door: the chain's option use is cleaner than option-critic's"]
+    assert verdict == "undetermined" and "partition definitions [1, 2]" in evidence
+    runs[1]["eval_summary"]["eval/partition_version"] = 2
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+    assert rows["door: the chain's option use is cleaner than option-critic's"][0] == "reproduced"
 
 
 def test_runs_scored_before_the_windowed_partition_count_as_whole_episode():
