@@ -1,4 +1,4 @@
-"""Env steps per second of bring_ball (or `--env door`): MJX configs vs dm_control on the CPU.
+"""Env steps per second of bring_ball (or `--env door`): MJX configs vs dm_control (robosuite).
 
 MJX: `BatchedEnv(BringBall(physics=...), N).step` with uniform random actions under `jax.jit` +
 `lax.scan`, per num_envs. Each figure times one scan of `--steps` steps after a warm-up scan
@@ -145,7 +145,10 @@ def main(argv: list[str] | None = None) -> None:
         "--reference-steps", "--dm-control-steps", dest="reference_steps", type=int, default=2000,
         help="steps per process of the CPU reference (dm_control; robosuite for the door); 0: skip",
     )  # fmt: skip
-    parser.add_argument("--dm-control-procs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument(
+        "--dm-control-procs", type=int, default=os.cpu_count() or 1,
+        help="processes of the N-process dm_control figure (bring_ball; robosuite runs one)",
+    )  # fmt: skip
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS)
     parser.add_argument("--no-record", action="store_true", help="print only")
     args = parser.parse_args(argv)
@@ -186,7 +189,13 @@ def main(argv: list[str] | None = None) -> None:
                 from benchmarks.door_reference import throughput
 
                 value = throughput(args.reference_steps)
-            rows.append({**base, "config": name, "num_envs": procs, "value": value, "device": cpu})
+            extra = {}
+            if args.env == "door":  # as benchmarks.door_reference records them
+                extra = {"physics_steps_per_action": 10, "timestep": 0.005}
+                extra["steps"] = args.reference_steps
+            rows.append(
+                {**base, "config": name, "num_envs": procs, "value": value, "device": cpu, **extra}
+            )
             append(rows[-1], None if args.no_record else args.out)
             print(f"{name}: {value:,.0f} env steps/s", flush=True)
     elif args.reference_steps > 0:
