@@ -127,23 +127,23 @@ def test_claim_verdicts_follow_the_numbers():
 
     # Nor when the training finals agree but the evaluation, where the score is measured, stalls
     # for one of them (its episodes never reach the later stages).
+    def cleaner(runs):
+        rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+        return rows["door: the chain's option use is cleaner than option-critic's"]
+
     runs = _door_runs()
     runs[0]["eval_summary"]["eval/max_task_potential"] = 45.0
     runs[1]["eval_summary"]["eval/max_task_potential"] = 24.6
-    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
-    verdict, evidence = rows["door: the chain's option use is cleaner than option-critic's"]
+    verdict, evidence = cleaner(runs)
     assert verdict == "undetermined" and "evaluation max potentials differ" in evidence
     runs[1]["eval_summary"]["eval/max_task_potential"] = 40.0
-    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
-    assert rows["door: the chain's option use is cleaner than option-critic's"][0] == "reproduced"
+    assert cleaner(runs)[0] == "reproduced"
     # A run evaluated under the current definition against one under the former: no verdict.
     runs[0]["eval_summary"]["eval/partition_version"] = 2
-    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
-    verdict, evidence = rows["door: the chain's option use is cleaner than option-critic's"]
+    verdict, evidence = cleaner(runs)
     assert verdict == "undetermined" and "partition definitions [1, 2]" in evidence
     runs[1]["eval_summary"]["eval/partition_version"] = 2
-    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
-    assert rows["door: the chain's option use is cleaner than option-critic's"][0] == "reproduced"
+    assert cleaner(runs)[0] == "reproduced"
 
 
 def test_runs_scored_before_the_windowed_partition_count_as_whole_episode():
