@@ -24,7 +24,13 @@ import numpy as np
 
 import envs
 from seqsoac_jax import checkpoint, distributed
-from seqsoac_jax.config import EXECUTION_MODELS, TrainConfig, check_compatible, to_json
+from seqsoac_jax.config import (
+    EXECUTION_MODELS,
+    TrainConfig,
+    check_compatible,
+    to_json,
+    unused_settings,
+)
 from seqsoac_jax.evaluation import (
     PARTITION_VERSION,
     option_use,
@@ -188,8 +194,8 @@ def with_saved_overrides(args: Args, saved: dict | None) -> Args:
         section, field = name.split(".")
         if section == "AgentConfig" and field in agent:
             trained[field] = agent[field]
-    if agent.get("execution", "options-chain") != "options-chain":
-        trained.pop("kappa", None)  # runs before κ resolved to 0 for them recorded an unused κ
+    for name in unused_settings(agent.get("execution")):
+        trained.pop(name, None)  # runs before these resolved to 0 recorded values never used
 
     def merged(given: tuple[str, ...], old: dict) -> tuple[str, ...]:
         now = {item.split("=", 1)[0] for item in given}
@@ -209,10 +215,10 @@ def resume_changes(saved: dict, now: dict) -> list[str]:
     for name in checkpoint.MAY_CHANGE_ON_RESUME:
         section, field = name.split(".")
         old, new = saved.get(section, {}).get(field), now.get(section, {}).get(field)
-        unused = name == "AgentConfig.kappa" and now.get(section, {}).get("execution") not in (
-            None,
-            "options-chain",
-        )  # runs before κ resolved to 0 for option-critic and sac recorded one they never used
+        # Runs before the chain's own settings resolved to 0 for the others recorded unused ones.
+        unused = section == "AgentConfig" and field in unused_settings(
+            now.get(section, {}).get("execution")
+        )
         if name != "Run.agent_overrides" and old != new and not unused:
             out.append(f"{name} {old!r} -> {new!r}")
     return out
@@ -243,14 +249,13 @@ def build(env_name: str, args: Args):
         raise SystemExit(f"error: --physics: {env_name!r} has no physics configs")
     env_cfg = env_overrides(args.env_override)
     agent_cfg = parse_overrides(args.override)
-    kappa = agent_cfg.get("kappa", 0.0)
-    if args.agent != "options-chain" and any(
-        isinstance(k, int | float) and k != 0 for k in np.ravel(np.asarray(kappa, object))
-    ):
-        raise SystemExit(
-            f"error: kappa: {args.agent} has no termination entropy (option-critic omits it, "
-            f"Chapter 4; sac has no terminations), got kappa={agent_cfg['kappa']!r}"
-        )
+    for name in unused_settings(args.agent):
+        given = np.ravel(np.asarray(agent_cfg.get(name, 0.0), object))
+        if any(isinstance(k, int | float) and k != 0 for k in given):
+            raise SystemExit(
+                f"error: {name}: {args.agent} has no termination entropy (option-critic omits "
+                f"it, Chapter 4; sac has no terminations), got {name}={agent_cfg[name]!r}"
+            )
     try:
         env = envs.make_simulated(env_name, args.physics, args.models, **env_cfg)
         agent = preset(env_name, args.preset, args.agent, **agent_cfg)

@@ -88,11 +88,8 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 else:  # evaluated before the windowed score: its score is the whole episode's
                     whole.append(e.get("eval/partition_score"))
             partition, whole = ([x for x in v if x is not None] for v in (partition, whole))
-            versions = sorted(
-                {e.get("eval/partition_version", 1) for e in filter(None, evals)}
-                if partition or whole
-                else set()
-            )
+            scored = [e for e in evals if e] if partition or whole else []
+            versions = sorted({e.get("eval/partition_version", 1) for e in scored})
             eval_max = [
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e
             ]

@@ -22,24 +22,21 @@ import subprocess
 import sys
 
 from seqsoac_jax.config import EXECUTION_MODELS as AGENTS
+from seqsoac_jax.config import unused_settings
 
 REFERENCE_PHYSICS = {"bring_ball": "fidelity", "door": "thesis"}
 
 
-CHAIN_ONLY = ("kappa",)  # settings only the chain has (option-critic omits κ, sac terminates never)
-
-
 def _for_agent(extra: list[str], agent: str) -> list[str]:
     """The arguments for one agent's run: `--override` items of the chain's own settings
-    (CHAIN_ONLY) are left out of the other agents' runs, which refuse them, so that an ablation
-    of the chain (`--override kappa=0.1`) still trains the baselines beside it."""
-    if agent == "options-chain":
-        return list(extra)
+    (seqsoac_jax.config.CHAIN_ONLY) are left out of the other agents' runs, which refuse them,
+    so that an ablation of the chain (`--override kappa=0.1`) still trains the baselines."""
+    unused = unused_settings(agent)
     out, in_override = [], False
     for x in extra:
         if x.startswith("--"):
             in_override = x == "--override"
-        elif in_override and x.split("=", 1)[0] in CHAIN_ONLY:
+        elif in_override and x.split("=", 1)[0] in unused:
             print(f"note: {x} is the options chain's alone: not passed to {agent}")
             continue
         out.append(x)

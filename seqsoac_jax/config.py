@@ -17,6 +17,15 @@ from collections.abc import Sequence
 from seqsoac_jax.typed_fields import checked
 
 EXECUTION_MODELS = ("options-chain", "option-critic", "sac")
+# Settings only the options chain uses: option-critic omits the termination entropy (Chapter 4)
+# and SAC has no terminations. For them these resolve to 0, and a run of theirs refuses them.
+CHAIN_ONLY = ("kappa",)
+
+
+def unused_settings(execution: str | None) -> tuple[str, ...]:
+    """The AgentConfig fields an execution model does not use (CHAIN_ONLY but for the chain)."""
+    return () if execution in (None, "options-chain") else CHAIN_ONLY
+
 
 PerOption = float | tuple[float, ...]
 
@@ -93,10 +102,9 @@ class AgentConfig:
                 raise ValueError(f"{n} must be a non-empty tuple of positive sizes, got {h}")
         _check_positive(self, ("actor_lr", "critic_lr", "termination_lr", "option_temperature"))
         _check_positive(self, ("alpha", "kappa"), allow_zero=True)
-        if self.execution != "options-chain":
-            k = self.kappa
-            zero = tuple(0.0 for _ in k) if isinstance(k, tuple) else 0.0
-            object.__setattr__(self, "kappa", zero)
+        for name in unused_settings(self.execution):
+            k = getattr(self, name)
+            object.__setattr__(self, name, tuple(0.0 for _ in k) if isinstance(k, tuple) else 0.0)
         for n in ("batch_size", "buffer_size", "updates_per_step"):
             if getattr(self, n) <= 0:
                 raise ValueError(f"{n} must be positive, got {getattr(self, n)}")
