@@ -37,7 +37,8 @@ ROLLOUT_STATS = (
     "return_sum",
     "bonus_sum",
     "option_steps",
-    "option_starts",
+    "option_ends",
+    "option_end_steps",
     "beta_sum",
     "reward_sum",
     "sim_diverged",
@@ -60,6 +61,7 @@ class TrainState:
     ep_return: jax.Array  # [E] Def. 7 return of the running episode (bonus excluded)
     ep_bonus: jax.Array  # [E] count bonus of the running episode
     ep_max_potential: jax.Array  # [E] max Φ_task of the running episode
+    option_age: jax.Array  # [E] steps the current option has run (its duration so far)
 
 
 def _take(tree, idx: np.ndarray):
@@ -176,6 +178,7 @@ class Learner:
             ep_return=jnp.zeros((e,)),
             ep_bonus=jnp.zeros((e,)),
             ep_max_potential=jnp.zeros((e,)),
+            option_age=jnp.zeros((e,), jnp.int32),
         )
 
     # --- acting ---------------------------------------------------------------------------------
@@ -345,14 +348,18 @@ class Learner:
         onehot = jax.nn.one_hot(option, n)
         finite_step = jnp.isfinite(obs).all(-1) & jnp.isfinite(action).all(-1)
         finite_next = jnp.isfinite(s2).all(-1)
-        started = jax.nn.one_hot(new_option, n) * (terminate | done)[:, None]
+        # An execution of `option` ends where it terminates or its episode does: its whole
+        # duration is counted then, however many chunks it ran across.
+        age = ts.option_age + 1
+        ended = onehot * (terminate | done)[:, None]
         stats = {
             "episodes": done.sum(),
             "max_potential_sum": jnp.where(done, ep_max, 0.0).sum(),
             "return_sum": jnp.where(done, ep_return, 0.0).sum(),
             "bonus_sum": jnp.where(done, ep_bonus, 0.0).sum(),
             "option_steps": onehot.sum(0),
-            "option_starts": started.sum(0),
+            "option_ends": ended.sum(0),
+            "option_end_steps": (ended * age[:, None]).sum(0),
             "beta_sum": (onehot * beta[:, None]).sum(0),
             "reward_sum": reward.sum(),
             # Steps whose s' went non-finite from a finite s and action: the simulation diverged.
@@ -372,6 +379,7 @@ class Learner:
             ep_return=jnp.where(done, 0.0, ep_return),
             ep_bonus=jnp.where(done, 0.0, ep_bonus),
             ep_max_potential=jnp.where(done, 0.0, ep_max),
+            option_age=jnp.where(terminate | done, 0, age),
         )
         return ts, stats
 
@@ -863,7 +871,8 @@ UPDATE_METRICS = (
 
 
 def summarize(sums: dict, names: tuple[str, ...]) -> dict:
-    """Chunk sums -> namespaced metrics (pure jnp; NaN where no episode ended in the chunk)."""
+    """Chunk sums -> namespaced metrics (pure jnp; NaN where no episode, or for an option's mean
+    duration no execution of it, ended in the chunk)."""
     eps = sums["episodes"]
     per_ep = lambda k: jnp.where(eps > 0, sums[k] / jnp.maximum(eps, 1), jnp.nan)  # noqa: E731
     steps = sums["option_steps"]
@@ -876,7 +885,11 @@ def summarize(sums: dict, names: tuple[str, ...]) -> dict:
     }
     for i, name in enumerate(names):
         out[f"options/{name}/share"] = steps[i] / jnp.maximum(steps.sum(), 1.0)
-        out[f"options/{name}/mean_duration"] = steps[i] / jnp.maximum(sums["option_starts"][i], 1.0)
+        ends = sums["option_ends"][i]
+        out[f"options/{name}/executions"] = ends  # executions of the option that ended
+        out[f"options/{name}/mean_duration"] = jnp.where(
+            ends > 0, sums["option_end_steps"][i] / jnp.maximum(ends, 1.0), jnp.nan
+        )
         out[f"options/{name}/mean_beta"] = sums["beta_sum"][i] / jnp.maximum(steps[i], 1.0)
         for k in UPDATE_METRICS:
             out[f"loss/{name}/{k}"] = sums[k][i] / upd[i]

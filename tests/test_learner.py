@@ -443,6 +443,33 @@ def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus():
     np.testing.assert_allclose(metrics["train/episode_bonus"], bonus_per_episode, rtol=1e-5)
 
 
+def test_option_durations_are_whole_executions_across_chunks(env):
+    """SAC's one option never terminates, so each execution is its whole 5-step episode; chunks
+    of 3 steps split every one: the mean duration is 5 where episodes ended in the chunk and
+    NaN where none did, never the chunk's steps over the executions it started. The chain's
+    ended executions (β ≈ 0.5 at init) and its running ones hold every step taken, once."""
+    short = Switches(episode_length=5)
+    collect = {**TINY, "learning_starts": 256}  # collect only
+    sac = AgentConfig(**collect, execution="sac")
+    lr = Learner(short, sac, TrainConfig(num_envs=4, chunk_steps=3))
+    ts, chunk, durations = lr.init(jax.random.PRNGKey(0)), jax.jit(lr.chunk), []
+    for _ in range(5):
+        ts, m = chunk(ts)
+        durations.append(float(m[f"options/{lr.spec.names[0]}/mean_duration"]))
+    # Steps 1-3, 4-6 (an episode ends at 5), 7-9, 10-12 (at 10), 13-15 (at 15).
+    np.testing.assert_array_equal(durations, [np.nan, 5.0, np.nan, 5.0, 5.0])
+
+    lr = Learner(short, AgentConfig(**collect), TrainConfig(num_envs=8, chunk_steps=3))
+    ts, chunk, ended = lr.init(jax.random.PRNGKey(1)), jax.jit(lr.chunk), 0.0
+    for _ in range(4):
+        ts, m = chunk(ts)
+        for name in lr.spec.names:
+            n = float(m[f"options/{name}/executions"])
+            ended += n * float(m[f"options/{name}/mean_duration"]) if n else 0.0
+    np.testing.assert_allclose(ended + float(ts.option_age.sum()), 8 * 3 * 4, rtol=1e-6)
+    assert float(ts.option_age.max()) <= 5
+
+
 def test_nan_rewards_at_finite_states_are_the_tasks():
     lr = Learner(_NaNRewards(), AgentConfig(**TINY), TrainConfig(num_envs=4, chunk_steps=3))
     _, metrics = jax.jit(lr.chunk)(lr.init(jax.random.PRNGKey(0)))
