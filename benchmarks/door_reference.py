@@ -9,8 +9,10 @@ OSC_POSE with its default config), with `macros.SIMULATION_TIMESTEP = 0.005` so 
 
 The fixture holds, for states along a random-action trajectory: the arm/gripper/hinge joint
 positions and velocities, the door's root pose, the controller's nullspace posture
-(initial_joint), the 6-D pose action, and the arm torques robosuite's OSC_POSE applies at the
-first physics step of that action (after set_goal, clipped to the actuator ctrlrange). robosuite's
+(initial_joint), the 6-D pose action, the arm torques robosuite's OSC_POSE applies at the
+first physics step of that action (after set_goal, clipped to the actuator ctrlrange), and
+robosuite's observation of the state with the door at one of OBSERVED_HINGE, in Table 4.10's
+order (OBSERVATION). robosuite's
 Python imports and runs with mujoco 3.8.1 here, so these are robosuite's own numbers.
 """
 
@@ -27,6 +29,24 @@ ARM = [f"robot0_j2s7s300_joint_{i}" for i in range(1, 8)]
 GRIP = [
     f"gripper0_right_joint_{f}{s}" for f in ("thumb", "index", "pinky") for s in ("", "_distal")
 ]
+
+# robosuite's observables in the order of Table 4.10 (envs/door/observation.py's OBS_LAYOUT).
+OBSERVATION = (
+    "robot0_joint_pos_sin",
+    "robot0_joint_pos_cos",
+    "robot0_gripper_qpos",
+    "robot0_joint_vel",
+    "robot0_gripper_qvel",
+    "robot0_eef_pos",
+    "robot0_eef_quat",
+    "door_pos",
+    "handle_pos",
+    "hinge_qpos",
+    "door_to_eef_pos",
+    "handle_to_eef_pos",
+)
+
+OBSERVED_HINGE = (0.0, 0.3, 0.8, 1.3)  # door angles (rad) the observations are taken at
 
 
 def make_env(seed: int = 0):
@@ -71,7 +91,8 @@ def record_fixtures(path: str = FIXTURE, num_states: int = 24, seed: int = 0) ->
     arm_act = robot._ref_actuators_indexes_dict["right"]
     rng = np.random.default_rng(seed)
     rows = {k: [] for k in ("arm_qpos", "arm_qvel", "gripper_qpos", "gripper_qvel", "hinge",
-                            "door_pos", "door_quat", "posture", "action", "torques")}  # fmt: skip
+                            "door_pos", "door_quat", "posture", "action", "torques",
+                            "observation", "observed_hinge")}  # fmt: skip
     for i in range(num_states):
         # 1-3 random actions between recorded states, so velocities are nonzero and varied
         for _ in range(1 + i % 3):
@@ -87,6 +108,16 @@ def record_fixtures(path: str = FIXTURE, num_states: int = 24, seed: int = 0) ->
         rows["door_quat"].append(sim.model.body_quat[root].copy())
         rows["posture"].append(np.array(ctrl.initial_joint).copy())
         rows["action"].append(action)
+        # The observation with the door swung to an angle of its own (the states' door stays
+        # shut), then the state as it was: the arm's torques and trajectory do not change.
+        shut = sim.data.qpos[hinge_q]
+        sim.data.qpos[hinge_q] = OBSERVED_HINGE[i % 4]
+        sim.forward()
+        obs = env._get_observations(force_update=True)
+        rows["observation"].append(np.concatenate([np.ravel(obs[k]) for k in OBSERVATION]))
+        rows["observed_hinge"].append(sim.data.qpos[hinge_q])
+        sim.data.qpos[hinge_q] = shut
+        sim.forward()
         robot.control(np.r_[action, 0.0], policy_step=True)
         rows["torques"].append(sim.data.ctrl[arm_act].copy())
     arrays = {k: np.array(v) for k, v in rows.items()}

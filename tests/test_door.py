@@ -29,6 +29,7 @@ from envs.door.model import (
     set_door_pose,
     set_door_pose_mujoco,
 )
+from envs.door.observation import OBS_LAYOUT
 from envs.door.scripted import held_grip_angles, pull_rewards
 from envs.door.scripted import main as scripted_main
 from envs.door.scripted import run as run_opener
@@ -164,6 +165,27 @@ def test_osc_torques_match_robosuite_fixture(cpu):
         unsaturated += np.sum(np.abs(f["torques"][i]) < 0.99 * cpu.high)
     assert unsaturated > 20  # the fixture exercises the unclipped law, not only the limits
     assert max(errors) < 2e-3, max(errors)
+
+
+def test_observation_matches_robosuites_on_fixture_states(cpu):
+    """Table 4.10's 53 observations of each fixture state, read from our scene, equal robosuite's
+    own observables of it (benchmarks/door_reference.py records both), the door swung open or
+    shut: the same joints, sites and bodies, in the same order, frames and signs."""
+    f = np.load(FIXTURE)
+    m, d, ix = cpu.m, cpu.d, cpu.ix
+    for i in range(len(f["action"])):
+        mujoco.mj_resetData(m, d)
+        set_door_pose_mujoco(m, d, ix, f["door_pos"][i], f["door_quat"][i])
+        d.qpos[ix.arm_qpos], d.qvel[ix.arm_dof] = f["arm_qpos"][i], f["arm_qvel"][i]
+        d.qpos[ix.gripper_qpos], d.qvel[ix.gripper_dof] = f["gripper_qpos"][i], f["gripper_qvel"][i]
+        d.qpos[ix.hinge_qpos] = f["observed_hinge"][i]  # the door swung open to 1.3 rad
+        mujoco.mj_forward(m, d)
+        ours = np.asarray(cpu.obs())
+        for name, block in OBS_LAYOUT.items():
+            np.testing.assert_allclose(
+                ours[block], f["observation"][i, block], atol=2e-5, err_msg=f"{name}, state {i}"
+            )
+    assert np.ptp(f["observation"][:, OBS_LAYOUT["arm_qvel"]]) > 0.1  # moving states
 
 
 def test_spd_inverse_matches_numpy():
