@@ -423,7 +423,7 @@ def test_mjx_rollout(batched, opened):
     env, _, reset, step = batched
     s0 = reset(jax.random.PRNGKey(0))
     again = reset(jax.random.PRNGKey(0))
-    np.testing.assert_array_equal(s0.obs, again.obs)  # determinism
+    np.testing.assert_array_equal(s0.obs, again.obs)  # determinism (the step's: below)
     assert s0.obs.shape == (2, 53)
     assert not np.allclose(s0.obs[0], s0.obs[1])  # each env samples its own door and arm
     struct0 = jax.tree.structure(s0)
@@ -442,7 +442,10 @@ def test_mjx_rollout(batched, opened):
     mjx_values = []
     for t in range(len(actions)):  # env 0: the whole opener, replayed open loop in MJX
         a = np.stack([actions[t], rng.uniform(-1, 1, 7)]).astype(np.float32)
-        state = step(state, jnp.asarray(a))
+        before, state = state, step(state, jnp.asarray(a))
+        if t == 0:  # the same state and actions step to the same state
+            for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(step(before, a)), strict=True):
+                np.testing.assert_array_equal(x, y)
         mjx_values.append(np.asarray(state.info["stage_values"][0]))
         assert jax.tree.structure(state) == struct0
         assert not np.isnan(np.asarray(state.obs)).any()
