@@ -146,18 +146,24 @@ def test_export_loads_without_robosuite_assets(tmp_path):
 # --- controller ----------------------------------------------------------------------------------
 
 
+def _set_fixture_state(cpu, f, i: int, hinge: float) -> None:
+    """CPU MuJoCo at fixture state `i` (door pose, arm and gripper joints), the door at `hinge`."""
+    m, d, ix = cpu.m, cpu.d, cpu.ix
+    mujoco.mj_resetData(m, d)
+    set_door_pose_mujoco(m, d, ix, f["door_pos"][i], f["door_quat"][i])
+    d.qpos[ix.arm_qpos], d.qvel[ix.arm_dof] = f["arm_qpos"][i], f["arm_qvel"][i]
+    d.qpos[ix.gripper_qpos], d.qvel[ix.gripper_dof] = f["gripper_qpos"][i], f["gripper_qvel"][i]
+    d.qpos[ix.hinge_qpos] = hinge
+    mujoco.mj_forward(m, d)
+
+
 def test_osc_torques_match_robosuite_fixture(cpu):
     """JAX OSC_POSE vs robosuite 1.5's own torques (benchmarks/door_reference.py fixtures)."""
     f = np.load(FIXTURE)
     m, d, ix = cpu.m, cpu.d, cpu.ix
     errors, unsaturated = [], 0
     for i in range(len(f["action"])):
-        mujoco.mj_resetData(m, d)
-        set_door_pose_mujoco(m, d, ix, f["door_pos"][i], f["door_quat"][i])
-        d.qpos[ix.arm_qpos], d.qvel[ix.arm_dof] = f["arm_qpos"][i], f["arm_qvel"][i]
-        d.qpos[ix.gripper_qpos], d.qvel[ix.gripper_dof] = f["gripper_qpos"][i], f["gripper_qvel"][i]
-        d.qpos[ix.hinge_qpos] = f["hinge"][i, 0]
-        mujoco.mj_forward(m, d)
+        _set_fixture_state(cpu, f, i, f["hinge"][i, 0])
         rot = d.site_xmat[ix.eef_site].reshape(3, 3)
         goal = cpu._goal(f["action"][i], d.site_xpos[ix.eef_site], rot)
         tau = np.asarray(cpu._torques(osc.arm_state_mujoco(m, d, ix), *goal, f["posture"][i]))
@@ -172,14 +178,8 @@ def test_observation_matches_robosuites_on_fixture_states(cpu):
     own observables of it (benchmarks/door_reference.py records both), the door swung open or
     shut: the same joints, sites and bodies, in the same order, frames and signs."""
     f = np.load(FIXTURE)
-    m, d, ix = cpu.m, cpu.d, cpu.ix
     for i in range(len(f["action"])):
-        mujoco.mj_resetData(m, d)
-        set_door_pose_mujoco(m, d, ix, f["door_pos"][i], f["door_quat"][i])
-        d.qpos[ix.arm_qpos], d.qvel[ix.arm_dof] = f["arm_qpos"][i], f["arm_qvel"][i]
-        d.qpos[ix.gripper_qpos], d.qvel[ix.gripper_dof] = f["gripper_qpos"][i], f["gripper_qvel"][i]
-        d.qpos[ix.hinge_qpos] = f["observed_hinge"][i]  # the door swung open to 1.3 rad
-        mujoco.mj_forward(m, d)
+        _set_fixture_state(cpu, f, i, f["observed_hinge"][i])  # the door swung open to 1.3 rad
         ours = np.asarray(cpu.obs())
         for name, block in OBS_LAYOUT.items():
             np.testing.assert_allclose(
