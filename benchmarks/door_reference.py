@@ -12,8 +12,8 @@ positions and velocities, the door's root pose, the controller's nullspace postu
 (initial_joint), the 6-D pose action, the arm torques robosuite's OSC_POSE applies at the
 first physics step of that action (after set_goal, clipped to the actuator ctrlrange), and
 robosuite's observation of the state with the door at one of OBSERVED_HINGE, in Table 4.10's
-order (OBSERVATION). robosuite's
-Python imports and runs with mujoco 3.8.1 here, so these are robosuite's own numbers.
+order (OBSERVATION). robosuite's Python imports and runs with mujoco 3.8.1 here, so these are
+robosuite's own numbers.
 """
 
 from __future__ import annotations
