@@ -350,8 +350,8 @@ class Learner:
         finite_next = jnp.isfinite(s2).all(-1)
         # An execution of `option` ends where it terminates or its episode does: its whole
         # duration is counted then, however many chunks it ran across.
-        age = ts.option_age + 1
-        ended = onehot * (terminate | done)[:, None]
+        age, finished = ts.option_age + 1, terminate | done
+        ended = onehot * finished[:, None]
         stats = {
             "episodes": done.sum(),
             "max_potential_sum": jnp.where(done, ep_max, 0.0).sum(),
@@ -379,7 +379,7 @@ class Learner:
             ep_return=jnp.where(done, 0.0, ep_return),
             ep_bonus=jnp.where(done, 0.0, ep_bonus),
             ep_max_potential=jnp.where(done, 0.0, ep_max),
-            option_age=jnp.where(terminate | done, 0, age),
+            option_age=jnp.where(finished, 0, age),
         )
         return ts, stats
 

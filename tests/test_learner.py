@@ -443,7 +443,7 @@ def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus():
     np.testing.assert_allclose(metrics["train/episode_bonus"], bonus_per_episode, rtol=1e-5)
 
 
-def test_option_durations_are_whole_executions_across_chunks(env):
+def test_option_durations_are_whole_executions_across_chunks():
     """SAC's one option never terminates, so each execution is its whole 5-step episode; chunks
     of 3 steps split every one: the mean duration is 5 where episodes ended in the chunk and
     NaN where none did, never the chunk's steps over the executions it started. The chain's
