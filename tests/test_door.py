@@ -100,6 +100,28 @@ def test_door_pose_is_state_and_the_frame_is_fixed(cpu):
     assert not np.allclose(xpos[0, ix.door_body], xpos[1, ix.door_body])  # the panel follows
 
 
+def test_latch_holds_the_door_until_the_handle_is_turned():
+    """With `latch=True` (robosuite's door_lock.xml) the latch tip clears the frame at rest, a
+    50 N pull on the handle leaves the door on its catch, and the same pull swings it to its
+    0.4 rad limit once the handle is turned (either way) past the frame."""
+    cpu = CpuDoor(latch=True)
+    m, d, ix = cpu.m, cpu.d, cpu.ix
+    latch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "door_latch_joint")
+    for turn, opens in ((0.0, False), (5.0, True), (-5.0, True)):
+        cpu.reset(DOOR_POS, DOOR_QUAT)
+        assert d.ncon == 0  # nothing touches at rest, the latch tip included
+        normal = d.xmat[ix.latch_body].reshape(3, 3) @ np.array([0.0, -1.0, 0.0])
+        d.qfrc_applied[m.jnt_dofadr[latch]] = turn
+        for step in range(600):
+            d.xfrc_applied[ix.latch_body, :3] = 50.0 * normal if step >= 200 else 0.0
+            mujoco.mj_step(m, d)
+        hinge = d.qpos[ix.hinge_qpos]
+        if opens:
+            assert abs(d.qpos[m.jnt_qposadr[latch]]) > 1.5 and hinge > 0.39, (turn, hinge)
+        else:
+            assert abs(d.qpos[m.jnt_qposadr[latch]]) < 0.01 and hinge < 0.03, hinge
+
+
 def test_tree_barrier_changes_no_value(monkeypatch):
     """envs/mjx_tree_barrier.py only limits XLA's fusion: kinematics (12 tree levels here) and the
     mass matrix come out the same with and without it."""

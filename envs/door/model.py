@@ -11,9 +11,9 @@ Changes for MJX (each one is listed in docs/door.md):
   box in the body frame (`_fit_capsules`; MuJoCo's own mesh fitting misplaced the hand's); the
   finger links become chains of capsules fitted to their profile in the flexion plane instead
   (`_fit_finger_profiles`); meshes stay for rendering only (contype = conaffinity = 0, group 1);
-  cylinders become capsules; the finger tip/pad boxes are dropped (the distal capsules cover
-  their extent in the flexion plane, not their width along the joint axis, and take the tip's
-  friction);
+  cylinders become capsules (the latch tip's disc one along its reach, `_disc_capsule`); the
+  finger tip/pad boxes are dropped (the distal capsules cover their extent in the flexion plane,
+  not their width along the joint axis, and take the tip's friction);
 - contacts are restricted by contype/conaffinity bits to the pairs that matter: hand and fingers
   with handle and door panel, arm links 2-6 with the panel, and (latch only) the latch with the
   door frame. Nothing else collides (table, floor, base, shoulder, finger-finger);
@@ -223,6 +223,9 @@ def _door(assets: str, latch: bool) -> mujoco.MjSpec:
             col.type = mujoco.mjtGeom.mjGEOM_CAPSULE
             if geom.name == "handle_base":  # its end cap reaches to the cylinder's end
                 col.fromto = [0, 0.0625 if latch else 0.0, 0, 0, -0.125 + geom.size[0], 0]
+            elif geom.name == "latch_tip":
+                col.size, col.fromto = [geom.size[1], 0, 0], _disc_capsule(geom)
+                col.pos, col.quat = [0, 0, 0], [1, 0, 0, 0]
             else:
                 col.size = [geom.size[0], max(geom.size[1] - geom.size[0], 1e-3), 0]
         if is_latch:
@@ -230,6 +233,20 @@ def _door(assets: str, latch: bool) -> mujoco.MjSpec:
         else:
             _collider(col, 0, affinity[geom.name])
     return spec
+
+
+def _disc_capsule(geom) -> list[float]:
+    """The latch tip is a flat disc (radius r, half-thickness h) on the handle's axis: as a
+    capsule of radius h whose segment spans the disc's diameter less 2h in the direction the
+    tip reaches out from the joint, it keeps the disc's thickness and reach. (The capsule of
+    `size[0]` sphere-like would reach 2h further towards the frame and overlap it at rest.)"""
+    r, h = geom.size[0], geom.size[1]
+    axis = np.zeros(3)
+    mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), np.asarray(geom.quat, float))
+    pos = np.asarray(geom.pos, float)
+    reach = pos - (pos @ axis) * axis
+    reach *= (r - h) / np.linalg.norm(reach)
+    return [*(pos - reach), *(pos + reach)]
 
 
 def _arena(assets: str) -> mujoco.MjSpec:
