@@ -103,23 +103,40 @@ def test_door_pose_is_state_and_the_frame_is_fixed(cpu):
 def test_latch_holds_the_door_until_the_handle_is_turned():
     """With `latch=True` (robosuite's door_lock.xml) the latch tip clears the frame at rest, a
     50 N pull on the handle leaves the door on its catch, and the same pull swings it to its
-    0.4 rad limit once the handle is turned (either way) past the frame."""
+    0.4 rad limit once the handle is turned (either way) past the frame; MJX's step of the
+    latch model does the same as MuJoCo's, to 1 mrad."""
     cpu = CpuDoor(latch=True)
     m, d, ix = cpu.m, cpu.d, cpu.ix
-    latch = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "door_latch_joint")
-    for turn, opens in ((0.0, False), (5.0, True), (-5.0, True)):
+    joint = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "door_latch_joint")
+    latch, latch_dof = m.jnt_qposadr[joint], m.jnt_dofadr[joint]
+    turns, steps, pull_from = np.array([0.0, 5.0, -5.0]), 600, 200
+    cpu.reset(DOOR_POS, DOOR_QUAT)
+    assert d.ncon == 0  # nothing touches at rest, the latch tip included
+    normal = d.xmat[ix.latch_body].reshape(3, 3) @ np.array([0.0, -1.0, 0.0])
+    mx, d0 = mjx.put_model(m, impl="jax"), mjx.put_data(m, d, impl="jax")
+    final = []
+    for turn in turns:
         cpu.reset(DOOR_POS, DOOR_QUAT)
-        assert d.ncon == 0  # nothing touches at rest, the latch tip included
-        normal = d.xmat[ix.latch_body].reshape(3, 3) @ np.array([0.0, -1.0, 0.0])
-        d.qfrc_applied[m.jnt_dofadr[latch]] = turn
-        for step in range(600):
-            d.xfrc_applied[ix.latch_body, :3] = 50.0 * normal if step >= 200 else 0.0
+        d.qfrc_applied[latch_dof] = turn
+        for step in range(steps):
+            d.xfrc_applied[ix.latch_body, :3] = 50.0 * normal if step >= pull_from else 0.0
             mujoco.mj_step(m, d)
-        hinge = d.qpos[ix.hinge_qpos]
-        if opens:
-            assert abs(d.qpos[m.jnt_qposadr[latch]]) > 1.5 and hinge > 0.39, (turn, hinge)
-        else:
-            assert abs(d.qpos[m.jnt_qposadr[latch]]) < 0.01 and hinge < 0.03, hinge
+        final.append((d.qpos[ix.hinge_qpos], d.qpos[latch]))
+    hinge, turned = np.array(final).T
+    assert np.all(np.abs(turned[1:]) > 1.5) and np.all(hinge[1:] > 0.39), final
+    assert abs(turned[0]) < 0.01 and hinge[0] < 0.03, final
+
+    def pulled(turn):
+        def body(dx, step):
+            pull = jnp.where(step >= pull_from, 50.0, 0.0) * normal
+            dx = dx.replace(xfrc_applied=dx.xfrc_applied.at[ix.latch_body, :3].set(pull))
+            return mjx.step(mx, dx), None
+
+        dx = d0.replace(qfrc_applied=d0.qfrc_applied.at[latch_dof].set(turn))
+        dx, _ = jax.lax.scan(body, dx, jnp.arange(steps))
+        return jnp.stack([dx.qpos[ix.hinge_qpos], dx.qpos[latch]])
+
+    np.testing.assert_allclose(jax.jit(jax.vmap(pulled))(turns), final, atol=1e-3)
 
 
 def test_tree_barrier_changes_no_value(monkeypatch):
