@@ -503,7 +503,8 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     # together: JAX's shutdown waits for every process); process 0 writes the files.
     params, target_critic = _host_networks(ts)
     key = jax.random.PRNGKey(cfg.seed + 1)
-    summary, traj = evaluate_run(learner, params, target_critic, cfg.eval_episodes, key)
+    # With --video it records seed 0's first episode: the video shows that one (no second run).
+    summary, traj = evaluate_run(learner, params, target_critic, cfg.eval_episodes, key, args.video)
     if primary:
         save_evaluation(run_dir, summary, traj, learner.spec.names)
         print("evaluation:", json.dumps(brief_summary(summary)))
@@ -512,13 +513,14 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         other_env = envs.make_simulated(env_name, args.check_physics, args.models, **env_cfg)
         other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
         # The same networks in the other physics' env.
-        summary, traj = evaluate_run(other, params, target_critic, cfg.eval_episodes, key)
-        summary["eval/physics"] = args.check_physics
+        checked, checked_traj = evaluate_run(other, params, target_critic, cfg.eval_episodes, key)
+        checked["eval/physics"] = args.check_physics
         if primary:
-            save_evaluation(run_dir, summary, traj, learner.spec.names, f"_{args.check_physics}")
+            suffix = f"_{args.check_physics}"
+            save_evaluation(run_dir, checked, checked_traj, learner.spec.names, suffix)
             print(
                 f"evaluation under {args.check_physics!r} physics:",
-                json.dumps(brief_summary(summary)),
+                json.dumps(brief_summary(checked)),
             )
     if args.plot and primary:
         from experiments.plot import main as plot_main
@@ -531,7 +533,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         from experiments.evaluate import write_video
 
         try:  # the run itself is saved: a failed render says why and goes on
-            path = write_video(run_dir, env_name, learner, params, target_critic, cfg.seed + 1)
+            path = write_video(run_dir, env_name, learner, traj)
             print(f"video: {path}")
         except Exception as e:
             print(f"warning: no video ({type(e).__name__}: {e}); set MUJOCO_GL=egl or osmesa")
@@ -689,12 +691,15 @@ def brief_summary(summary: dict) -> dict:
     return {k: v for k, v in summary.items() if "per_seed" not in k and k not in tables}
 
 
-def evaluate_run(learner: Learner, params, target_critic, num_episodes: int, key):
+def evaluate_run(
+    learner: Learner, params, target_critic, num_episodes: int, key, record: bool = False
+):
     """(summary, trajectories) of a deterministic evaluation of every seed: max potential,
     return, option use, and why the options hand over where they do (`eval/switching`). The
-    networks are a run's [devices, seeds, ...] (the same on every device)."""
+    networks are a run's [devices, seeds, ...] (the same on every device). With `record`, the
+    trajectories hold seed 0's first episode's env data too (`data`, for `write_video`)."""
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
-    ev = jax.jit(lambda p, t, k: learner.evaluate_seeds(p, t, k, num_episodes))
+    ev = jax.jit(lambda p, t, k: learner.evaluate_seeds(p, t, k, num_episodes, record=record))
     traj = jax.device_get(ev(params, target_critic, key))
     per_seed_use = [
         option_use(

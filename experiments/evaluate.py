@@ -42,24 +42,17 @@ def render_frames(env_name: str, env, data) -> list:
     return render(env, SimpleNamespace(data=data))
 
 
-def write_video(
-    run_dir: str, env_name: str, learner, params, target_critic, seed: int, suffix: str = ""
-) -> str:
-    """An option-annotated video of one deterministic episode of seed 0's networks (a run's
-    [devices, seeds, ...]): `eval_episode<suffix>.mp4` (or .gif) in `run_dir`; the path."""
+def write_video(run_dir: str, env_name: str, learner, traj: dict, suffix: str = "") -> str:
+    """An option-annotated video of the episode `traj["data"]` recorded (`evaluate_run(...,
+    record=True)`: seed 0's first episode, the one the option-use figure shows):
+    `eval_episode<suffix>.mp4` (or .gif) in `run_dir`; the path."""
     from experiments import video
 
-    params = jax.tree.map(lambda x: x[0, 0], params)  # device 0, seed 0
-    target = jax.tree.map(lambda x: x[0, 0], target_critic)
-    one = jax.jit(lambda k: learner.evaluate(params, target, k, 1, record=True))(
-        jax.random.PRNGKey(seed)
-    )
-    one = jax.device_get(one)
     t = learner.env.episode_length - 1  # the last step's data already belongs to the next episode
-    data = jax.tree.map(lambda x: np.asarray(x[:t]), one["data"])
+    data = jax.tree.map(lambda x: np.asarray(x[:t]), traj["data"])
     frames = render_frames(env_name, learner.env, data)
     frames = video.annotate(
-        frames, one["option"][:t, 0], one["task_potential"][:t, 0], learner.spec.names
+        frames, traj["option"][0, :t, 0], traj["task_potential"][0, :t, 0], learner.spec.names
     )
     return video.write(frames, os.path.join(run_dir, f"eval_episode{suffix}"), fps=25)
 
@@ -157,7 +150,7 @@ def main(argv=None):
     params, target_critic, chunk = checkpoint.load_networks(ckpt, like, config_json)
     episodes = a.episodes or train.eval_episodes
     key = jax.random.PRNGKey(a.seed)
-    summary, traj = evaluate_run(learner, params, target_critic, episodes, key)
+    summary, traj = evaluate_run(learner, params, target_critic, episodes, key, a.video)
     summary["checkpoint_chunk"] = chunk
     summary["eval/physics"] = physics
     save_evaluation(a.run, summary, traj, learner.spec.names, suffix)
@@ -168,7 +161,7 @@ def main(argv=None):
         print(undone_table(summary["eval/undone"]))
 
     if a.video:
-        path = write_video(a.run, run["env"], learner, params, target_critic, a.seed, suffix)
+        path = write_video(a.run, run["env"], learner, traj, suffix)
         print(f"video: {path}")
     return summary
 

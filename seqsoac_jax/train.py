@@ -725,13 +725,16 @@ class Learner:
         """
         return self._evaluate(params, target_critic, key, num_episodes, deterministic, record)
 
-    def evaluate_seeds(self, params, target_critic, key, num_episodes: int, deterministic=True):
+    def evaluate_seeds(
+        self, params, target_critic, key, num_episodes: int, deterministic=True, record=False
+    ):
         """`jax.vmap(evaluate, in_axes=(0, 0, None))` over the seed axis of the networks, every
         seed on the same episodes (`key`), with the seeds' envs stepped as one batch (see
-        `chunk_seeds`). Outputs [S, T, E, ...] and [S, E]."""
+        `chunk_seeds`). Outputs [S, T, E, ...] and [S, E]; with `record`, `data` is seed 0's
+        episode 0 alone, [T, ...] (the one episode a video shows)."""
         num_seeds = jax.tree.leaves(params)[0].shape[0]
         return self._evaluate(
-            params, target_critic, key, num_episodes, deterministic, False, num_seeds
+            params, target_critic, key, num_episodes, deterministic, record, num_seeds
         )
 
     def _evaluate(
@@ -801,8 +804,9 @@ class Learner:
             new_option, out = over(after)(
                 params, target_critic, option, state, nxt, k_term, k_next, k_val
             )
-            if record:
-                out["data"] = jax.tree.map(lambda x: x[0], nxt.data)
+            if record:  # episode 0 (of seed 0)
+                first = (lambda x: x[0]) if num_seeds is None else (lambda x: x[0, 0])
+                out["data"] = jax.tree.map(first, nxt.data)
             return (nxt, new_option), out
 
         length = self.env.episode_length
@@ -812,7 +816,10 @@ class Learner:
         steps = (step_keys, jnp.arange(length, dtype=jnp.int32))
         _, traj = jax.lax.scan(body, (state, option), steps)
         if num_seeds is not None:
+            data = traj.pop("data", None)
             traj = jax.tree.map(lambda x: jnp.moveaxis(x, 0, 1), traj)
+            if data is not None:
+                traj["data"] = data
         traj["max_potential"] = traj["task_potential"].max(-2)
         traj["return"] = traj["reward"].sum(-2)
         return traj

@@ -580,13 +580,17 @@ def test_seeds_folded_into_the_env_batch_equal_a_vmap_over_seeds():
     assert not np.allclose(leaf[0], leaf[1])
     # The evaluation of every seed on the same episodes, both ways.
     key = jax.random.PRNGKey(9)
-    ev_folded = jax.jit(lambda p, t: lr.evaluate_seeds(p, t, key, 3))(
+    ev_folded = jax.jit(lambda p, t: lr.evaluate_seeds(p, t, key, 3, record=True))(
         folded.params, folded.target_critic
     )
-    ev_vmapped = jax.jit(jax.vmap(lambda p, t: lr.evaluate(p, t, key, 3)))(
+    ev_vmapped = jax.jit(jax.vmap(lambda p, t: lr.evaluate(p, t, key, 3, record=True)))(
         folded.params, folded.target_critic
     )
     assert ev_folded["option"].shape == (3, lr.env.episode_length, 3)
+    # The recorded env data (a video's frames) is seed 0's episode 0 alone.
+    data, data_vmapped = ev_folded.pop("data"), ev_vmapped.pop("data")
+    assert jax.tree.leaves(data)[0].shape[0] == lr.env.episode_length
+    jax.tree.map(np.testing.assert_allclose, data, jax.tree.map(lambda x: x[0], data_vmapped))
     jax.tree.map(np.testing.assert_allclose, ev_folded, ev_vmapped)
 
 
