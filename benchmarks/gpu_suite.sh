@@ -5,6 +5,7 @@
 #   bash benchmarks/gpu_suite.sh peer   LOGDIR   # ours and Brax's SAC, side by side
 #   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
+#   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: knobs
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh graphs LOGDIR   # XLA's command buffers for whole loops (CUDA graphs)
@@ -20,7 +21,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, linesearch, xla, graphs, triage, profile, precision or reproduce}
+group=${1:?goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision or reproduce}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -79,6 +80,14 @@ probes)
   # (`fidelity` at 4096 envs, once here too, is `scale`'s: the group must fit its 10 minutes.)
   run learner 270 python -m benchmarks.learner_breakdown --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain
+  ;;
+fidelity)
+  # What holds bring_ball's `fidelity` (dm_control's solver options: 61,124 env steps/s at 16384
+  # envs on one H100 80GB, 0.61 of its goal) back, side by side in one process: its early-exit
+  # line search against MJX's scan, its float32 products against the GPU's TF32, and 12
+  # contacts to the solver against its 24 (the same physics while no more than 12 touch).
+  run fidelity_knobs 560 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 20 --variants fidelity fidelity+scan-ls fidelity+tf32 fidelity+cap12
   ;;
 linesearch)
   # MJX's line search as a loop that stops when the batch has converged against MJX's scan
@@ -177,7 +186,7 @@ reproduce)
   fi
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, linesearch, xla, graphs, triage, profile, precision, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce)" >&2
   exit 2
   ;;
 esac

@@ -238,8 +238,9 @@ def _door(assets: str, latch: bool) -> mujoco.MjSpec:
 def _disc_capsule(geom) -> list[float]:
     """The latch tip is a flat disc (radius r, half-thickness h) on the handle's axis: as a
     capsule of radius h whose segment spans the disc's diameter less 2h in the direction the
-    tip reaches out from the joint, it keeps the disc's thickness and reach. (The capsule of
-    `size[0]` sphere-like would reach 2h further towards the frame and overlap it at rest.)"""
+    tip reaches out from the joint, it keeps the disc's thickness and reach. (A capsule of
+    radius r, as the other cylinders get, reaches r - h further along the axis, towards the
+    frame post, and overlaps it at rest.)"""
     r, h = geom.size[0], geom.size[1]
     axis = np.zeros(3)
     mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), np.asarray(geom.quat, float))
