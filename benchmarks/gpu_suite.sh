@@ -13,6 +13,7 @@
 #   bash benchmarks/gpu_suite.sh profile LOGDIR  # the learner's kernels by scope; the door's goal sizes
 #   bash benchmarks/gpu_suite.sh precision LOGDIR  # the physics' products in TF32 or float32; bring_ball's cap
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
+#   LONG_CALL=2 bash benchmarks/gpu_suite.sh long LOGDIR  # one run over several calls (warm machine)
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
 # Needs the exported models in exported_models/ (python -m envs.bring_ball.model --export
@@ -21,7 +22,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision or reproduce}
+group=${1:?goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce or long}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -185,8 +186,38 @@ reproduce)
     tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
   fi
   ;;
+long)
+  # One run longer than a slot, over calls on one warm machine, whose disk keeps the run folder
+  # (LONG_DIR, default runs/long: git-ignored, so the tree's copy leaves it in place) between
+  # calls: each call resumes the run it finds there (or starts it) and trains until the run's
+  # total training time reaches LONG_CALL x LONG_SLOT_S seconds (call 1, 2, ...), checkpoints and
+  # evaluates; the call with LONG_LAST=1 adds the reference-physics check and the video. The run
+  # folder without its checkpoints comes back in LOGDIR/long_ENV.tgz after every call, so a
+  # machine lost between calls loses only the training since the last. LONG_ENV (bring_ball),
+  # LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings (the `gpu` preset, 3 seeds
+  # of 1024 envs, as `reproduce`).
+  env=${LONG_ENV:-bring_ball}
+  dir=${LONG_DIR:-runs/long}/${env}__${LONG_AGENT:-options-chain}
+  where=(--out "$dir")
+  found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
+  [ -n "$found" ] && where=(--resume "${found%/}")
+  last=()
+  case $env in bring_ball) check=fidelity ;; door) check=thesis ;; *) check= ;; esac
+  if [ "${LONG_LAST:-0}" = 1 ]; then
+    last=(--video)
+    [ -n "$check" ] && last+=(--check-physics "$check")
+  fi
+  # shellcheck disable=SC2086  # LONG_ARGS is a list of arguments
+  MUJOCO_GL=egl run "long_$env" "${LONG_LIMIT_S:-570}" python -m "experiments.$env" \
+    --agent "${LONG_AGENT:-options-chain}" --models "$M" --no-tensorboard \
+    --time-limit $(( ${LONG_CALL:-1} * ${LONG_SLOT_S:-420} )) --checkpoint-every 1000000 \
+    ${LONG_ARGS:---preset gpu --seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000} \
+    "${where[@]}" "${last[@]}"
+  found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
+  [ -n "$found" ] && tar czf "$logs/long_$env.tgz" --exclude=checkpoints -C "$dir" .
+  ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce)" >&2
+  echo "unknown group $group (goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce, long)" >&2
   exit 2
   ;;
 esac
