@@ -191,7 +191,8 @@ long)
   # (LONG_DIR, default runs/long: git-ignored, so the tree's copy leaves it in place) between
   # calls: each call resumes the run it finds there (or starts it) and trains until the run's
   # total training time reaches LONG_CALL x LONG_SLOT_S seconds (call 1, 2, ...), checkpoints and
-  # evaluates; the call with LONG_LAST=1 adds the reference-physics check and the video. The run
+  # evaluates (and checkpoints every 50 chunks, so a call cut by its limit keeps most of its
+  # training); the call with LONG_LAST=1 adds the reference-physics check and the video. The run
   # folder without its checkpoints comes back in LOGDIR/long_ENV.tgz after every call, so a
   # machine lost between calls loses only the training since the last. LONG_ENV (bring_ball),
   # LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings (the `gpu` preset, 3 seeds
@@ -210,7 +211,7 @@ long)
   # shellcheck disable=SC2086  # LONG_ARGS is a list of arguments
   MUJOCO_GL=egl run "long_$env" "${LONG_LIMIT_S:-570}" python -m "experiments.$env" \
     --agent "${LONG_AGENT:-options-chain}" --models "$M" --no-tensorboard \
-    --time-limit $(( ${LONG_CALL:-1} * ${LONG_SLOT_S:-420} )) --checkpoint-every 1000000 \
+    --time-limit $(( ${LONG_CALL:-1} * ${LONG_SLOT_S:-420} )) --checkpoint-every 50 \
     ${LONG_ARGS:---preset gpu --seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000} \
     "${where[@]}" "${last[@]}"
   found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
