@@ -1,4 +1,5 @@
-"""benchmarks/gpu_suite.sh: every group's commands fit the GPU host's 10-minute slot together."""
+"""benchmarks/gpu_suite.sh: every group's commands fit the GPU host's 10-minute slot together, and
+the `long` group carries one run over several calls."""
 
 import os
 import re
@@ -28,3 +29,43 @@ def test_every_group_fits_one_slot():
     assert all(groups[g] for g in groups), groups  # each group parsed some commands
     over = {g: sum(v) for g, v in groups.items() if sum(v) > SLOT_S}
     assert not over, f"groups over {SLOT_S} s of time limits: {over}"
+
+
+def test_long_group_resumes_one_run_over_calls(tmp_path):
+    """`long`: each call resumes the run folder the last left (the machine's disk keeps it) and
+    trains on to call x LONG_SLOT_S seconds of training in all; every call brings the folder
+    back without its checkpoints."""
+    import json
+    import subprocess
+    import sys
+    import tarfile
+
+    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ["PATH"])
+    env.update(
+        LONG_ENV="switches",
+        LONG_DIR=str(tmp_path / "kept"),
+        LONG_SLOT_S="2",
+        LONG_ARGS="--preset fast --seeds 1 --num-envs 4 --chunk-steps 40 --eval-episodes 1",
+        SEQSOAC_MODELS=str(tmp_path / "no_models"),  # the toy task needs none
+    )
+    rows = []
+    for call in (1, 2):
+        logs = tmp_path / f"logs{call}"
+        subprocess.run(
+            ["bash", SUITE, "long", str(logs)],
+            env=dict(env, LONG_CALL=str(call)),
+            check=True,
+            cwd=os.path.dirname(os.path.dirname(SUITE)),
+            capture_output=True,
+        )
+        runs = os.listdir(tmp_path / "kept" / "switches__options-chain")
+        assert len(runs) == 1  # the same run, resumed
+        with tarfile.open(logs / "long_switches.tgz") as tar:
+            names = tar.getnames()
+            assert not any("checkpoints" in n for n in names)
+            metrics = next(n for n in names if n.endswith("metrics.jsonl"))
+            rows.append([json.loads(x) for x in tar.extractfile(metrics).read().splitlines()])
+    first, second = rows
+    assert first[-1]["perf/train_s"] >= 2.0 and second[-1]["perf/train_s"] >= 4.0
+    assert second[: len(first)] == first  # call 2 went on from call 1's last chunk
+    assert len(second) > len(first)
