@@ -3,6 +3,7 @@
 #
 #   bash benchmarks/gpu_suite.sh goals  LOGDIR   # the issues' throughput goals
 #   bash benchmarks/gpu_suite.sh peer   LOGDIR   # ours and Brax's SAC, side by side
+#   bash benchmarks/gpu_suite.sh agents LOGDIR   # the baselines' training, the chain's against num_envs
 #   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: knobs
@@ -22,7 +23,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce or long}
+group=${1:?goals, peer, agents, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce or long}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -59,6 +60,16 @@ peer)
   run peer 560 python -m benchmarks.train_throughput --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 2 \
     --agents ${AGENTS:-options-chain brax-sac}
+  ;;
+agents)
+  # Training throughput of the two baselines at the goal's setting (measured on one H200 only,
+  # 2026-12-14), and the options chain's against num_envs around it.
+  run agents 300 python -m benchmarks.train_throughput --env bring_ball --physics fast \
+    --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 4 \
+    --agents option-critic sac
+  run chain_envs 260 python -m benchmarks.train_throughput --env bring_ball --physics fast \
+    --models "$M" --num-envs 1024 16384 --batch-size 4096 --chunk-steps 50 --chunks 4 \
+    --agents options-chain
   ;;
 scale)
   # The goals' env figures at larger batches (the issues ask for >= 16384 and >= 8192 envs), and
@@ -218,7 +229,7 @@ long)
   [ -n "$found" ] && tar czf "$logs/long_$env.tgz" --exclude=checkpoints -C "$dir" .
   ;;
 *)
-  echo "unknown group $group (goals, peer, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce, long)" >&2
+  echo "unknown group $group (goals, peer, agents, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce, long)" >&2
   exit 2
   ;;
 esac
