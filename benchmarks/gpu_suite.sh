@@ -14,7 +14,7 @@
 #   bash benchmarks/gpu_suite.sh profile LOGDIR  # the learner's kernels by scope; the door's goal sizes
 #   bash benchmarks/gpu_suite.sh precision LOGDIR  # the physics' products in TF32 or float32; bring_ball's cap
 #   bash benchmarks/gpu_suite.sh reproduce LOGDIR [ENV]  # the Chapter 4 comparison, one slot's worth
-#   LONG_CALL=2 bash benchmarks/gpu_suite.sh long LOGDIR  # one run over several calls (warm machine)
+#   LONG_CALL=2 bash benchmarks/gpu_suite.sh long LOGDIR  # one run over several invocations on one host
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
 # Needs the exported models in exported_models/ (python -m envs.bring_ball.model --export
@@ -30,11 +30,15 @@ export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
 M=$SEQSOAC_MODELS
 
 run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not name it)
+  # With STOP_SIGNAL (e.g. INT: a training command's Ctrl-C, which checkpoints and stops) the
+  # time limit sends that signal first and kills 60 s later. The status is the command's.
   local name=$1 limit=$2
   shift 2
   if [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $name "* ]]; then return; fi
   echo "== $name: $*"
-  timeout "$limit" "$@" 2>&1 | grep -v "import warp\|import mujoco_warp" | tee "$logs/$name.log"
+  timeout ${STOP_SIGNAL:+-s "$STOP_SIGNAL" -k 60} "$limit" "$@" 2>&1 \
+    | grep -v "import warp\|import mujoco_warp" | tee "$logs/$name.log"
+  return "${PIPESTATUS[0]}"
 }
 
 case $group in
@@ -198,35 +202,40 @@ reproduce)
   fi
   ;;
 long)
-  # One run longer than a slot, over calls on one warm machine, whose disk keeps the run folder
-  # (LONG_DIR, default runs/long: git-ignored, so the tree's copy leaves it in place) between
-  # calls: each call resumes the run it finds there (or starts it) and trains until the run's
-  # total training time reaches LONG_CALL x LONG_SLOT_S seconds (call 1, 2, ...), checkpoints and
-  # evaluates (and checkpoints every 50 chunks, so a call cut by its limit keeps most of its
-  # training); the call with LONG_LAST=1 adds the reference-physics check and the video. The run
-  # folder without its checkpoints comes back in LOGDIR/long_ENV.tgz after every call, so a
-  # machine lost between calls loses only the training since the last. LONG_ENV (bring_ball),
-  # LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings (the `gpu` preset, 3 seeds
-  # of 1024 envs, as `reproduce`).
+  # One run longer than a slot, over several invocations on a host whose disk keeps the run
+  # folder (LONG_DIR, default runs/long) between them: each resumes the run found there with a
+  # checkpoint (or starts it) and trains until the run's total training time reaches LONG_CALL
+  # x LONG_SLOT_S seconds (call 1, 2, ...), checkpointing every 50 chunks; at its time limit it
+  # gets a Ctrl-C (which checkpoints the chunk in flight) before it is killed. The call with
+  # LONG_LAST=1 adds the reference-physics check and the video. The run's record (metrics,
+  # evaluation, figures; not the checkpoints, GBs of replay buffers) comes back in
+  # LOGDIR/long_ENV.tgz after every call. LONG_ENV (bring_ball), LONG_AGENT (options-chain);
+  # LONG_ARGS replaces the run's settings (the `gpu` preset, 3 seeds of 1024 envs, as `reproduce`).
   env=${LONG_ENV:-bring_ball}
   dir=${LONG_DIR:-runs/long}/${env}__${LONG_AGENT:-options-chain}
   where=(--out "$dir")
-  found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
-  [ -n "$found" ] && where=(--resume "${found%/}")
+  found=$(ls -d "$dir"/*/checkpoints/*/ 2>/dev/null | head -1)
+  if [ -n "$found" ]; then
+    where=(--resume "${found%/checkpoints/*}")
+  elif [ -d "$dir" ]; then
+    rm -rf "$dir"  # a start that died before its first checkpoint: start again
+  fi
   last=()
   case $env in bring_ball) check=fidelity ;; door) check=thesis ;; *) check= ;; esac
   if [ "${LONG_LAST:-0}" = 1 ]; then
     last=(--video)
     [ -n "$check" ] && last+=(--check-physics "$check")
   fi
+  status=0
   # shellcheck disable=SC2086  # LONG_ARGS is a list of arguments
-  MUJOCO_GL=egl run "long_$env" "${LONG_LIMIT_S:-570}" python -m "experiments.$env" \
+  STOP_SIGNAL=INT MUJOCO_GL=egl run "long_$env" "${LONG_LIMIT_S:-530}" python -m "experiments.$env" \
     --agent "${LONG_AGENT:-options-chain}" --models "$M" --no-tensorboard \
     --time-limit $(( ${LONG_CALL:-1} * ${LONG_SLOT_S:-420} )) --checkpoint-every 50 \
     ${LONG_ARGS:---preset gpu --seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000} \
-    "${where[@]}" "${last[@]}"
+    "${where[@]}" "${last[@]}" || status=$?
   found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
   [ -n "$found" ] && tar czf "$logs/long_$env.tgz" --exclude=checkpoints -C "$dir" .
+  exit "$status"
   ;;
 *)
   echo "unknown group $group (goals, peer, agents, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce, long)" >&2

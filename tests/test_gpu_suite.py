@@ -32,9 +32,10 @@ def test_every_group_fits_one_slot():
 
 
 def test_long_group_resumes_one_run_over_calls(tmp_path):
-    """`long`: each call resumes the run folder the last left (the machine's disk keeps it) and
+    """`long`: each call resumes the run folder the last left (the host's disk keeps it) and
     trains on to call x LONG_SLOT_S seconds of training in all; every call brings the folder
-    back without its checkpoints."""
+    back without its checkpoints. A folder with no checkpoint (a start that died) is started
+    again."""
     import json
     import subprocess
     import sys
@@ -48,6 +49,7 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
         LONG_ARGS="--preset fast --seeds 1 --num-envs 4 --chunk-steps 40 --eval-episodes 1",
         SEQSOAC_MODELS=str(tmp_path / "no_models"),  # the toy task needs none
     )
+    os.makedirs(tmp_path / "kept" / "switches__options-chain" / "died_at_compile")
     rows = []
     for call in (1, 2):
         logs = tmp_path / f"logs{call}"
@@ -59,7 +61,7 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
             capture_output=True,
         )
         runs = os.listdir(tmp_path / "kept" / "switches__options-chain")
-        assert len(runs) == 1  # the same run, resumed
+        assert len(runs) == 1 and runs[0].startswith("switches__")  # the same run, resumed
         with tarfile.open(logs / "long_switches.tgz") as tar:
             names = tar.getnames()
             assert not any("checkpoints" in n for n in names)

@@ -236,11 +236,15 @@ def _door(assets: str, latch: bool) -> mujoco.MjSpec:
 
 
 def _disc_capsule(geom) -> list[float]:
-    """The latch tip is a flat disc (radius r, half-thickness h) on the handle's axis: as a
-    capsule of radius h whose segment spans the disc's diameter less 2h in the direction the
-    tip reaches out from the joint, it keeps the disc's thickness and reach. (A capsule of
-    radius r, as the other cylinders get, reaches r - h further along the axis, towards the
-    frame post, and overlaps it at rest.)"""
+    """The latch tip is a flat disc (radius r, half-thickness h) whose axis is parallel to the
+    handle's joint axis, 62.5 mm off it: as a capsule of radius h whose segment spans the disc's
+    diameter less 2h in the direction the tip reaches out from the joint, it keeps the disc's
+    thickness and reach (at rest 7.7 mm from the frame post, the disc 7.5 mm). Across the
+    reach, in the plane the latch turns in, it is 2h wide instead of 2r, so with the door ajar
+    it clears the post about 10 degrees of turn before the disc would; the latch box, which
+    clears about 3 degrees before the disc, then decides. (A capsule of radius r, as the other
+    cylinders get, reaches r - h further along the axis, towards the post, and overlaps it at
+    rest.)"""
     r, h = geom.size[0], geom.size[1]
     axis = np.zeros(3)
     mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), np.asarray(geom.quat, float))
@@ -361,7 +365,7 @@ def _fit_capsules(spec: mujoco.MjSpec, model: mujoco.MjModel) -> None:
 # The collision geometry this code composes, written into every export and checked on load, so
 # that a model folder exported before a geometry change fails loudly instead of running the old
 # shapes. Change it with the geometry.
-GEOMETRY_TEXT, GEOMETRY = "seqsoac_collision_geometry", "finger-capsule-chains-1"
+GEOMETRY_TEXT, GEOMETRY = "seqsoac_collision_geometry", "finger-capsule-chains-1+latch-disc"
 FINGER_SEGMENTS = {"proximal": 1, "distal": 2}  # capsules per finger link (_fit_finger_profiles)
 
 
