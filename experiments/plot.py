@@ -22,6 +22,7 @@ import csv
 import json
 import os
 import re
+import textwrap
 import warnings
 from collections import defaultdict
 
@@ -147,6 +148,12 @@ def smooth(y: np.ndarray, k: int) -> np.ndarray:
     return out
 
 
+def fitted_title(title: str, width: int = 60) -> str:
+    """A title broken into lines of at most `width` characters, so that a run's settings (its
+    overrides name the group) stay inside a 6-inch figure instead of running off its edges."""
+    return "\n".join(textwrap.wrap(title, width)) or title
+
+
 def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=None):
     import matplotlib
 
@@ -176,7 +183,7 @@ def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=
         ax.axhline(hline, color="gray", ls="--", lw=0.8, label="upper bound")
     ax.set_xlabel("env steps")
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(fitted_title(title))
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -221,7 +228,7 @@ def plot_option_use(run: dict, path: str, seed: int = 0, episode: int = 0):
     ax2 = ax.twinx()
     ax2.plot(t, potential, color="tab:red")
     ax2.set_ylabel("composite task potential", color="tab:red")
-    ax.set_title(f"{run['env']} / {run['group']}: option use over a test episode")
+    ax.set_title(fitted_title(f"{run['env']} / {run['group']}: option use over a test episode"))
     if switch:
         ax.set_xlabel("")
         ax3.plot(t, beta, color="tab:blue", lw=0.8)
