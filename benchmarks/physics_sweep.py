@@ -71,7 +71,7 @@ BRING_BALL_VARIANTS = {
     "fast+arm-walls": {"prune_by_reach": False},  # `fast` before 2026-12-15 (afternoon)
     "fidelity": {},
     "fidelity+cap24": {"max_contact_points": 24},
-    # The same physics while no more than 12 touch at once (scripted grasps: 7 at most).
+    # The same physics while no more than 12 touch at once (scripted grasps: 8 at most).
     "fidelity+cap12": {"max_contact_points": 12},
     "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
     "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)

@@ -16,7 +16,8 @@ Two physics configs (`PHYSICS`), picked by name:
   50 line-search iterations, timestep 0.001 s, i.e. 10 substeps per 0.01 s control step), every
   contact pair of the XML. MJX passes the solver only the 24 nearest of the 173 candidate
   contacts (`max_contact_points`, see `fast`): the same physics while no more than 24 touch at
-  once (scripted grasps reach 7, random actions 4; the MJX-vs-CPU-MuJoCo test checks it).
+  once (scripted grasps reach 8, random actions 7 in 16 reset states; the MJX-vs-CPU-MuJoCo test
+  checks it).
   MJX's line search stops when the batch has converged instead of running all 50 iterations
   (`linesearch="while"`, envs/mjx_linesearch.py: the same values, about 2x on the CPU).
 - `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 5 solver / 5 line-search
