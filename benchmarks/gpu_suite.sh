@@ -28,6 +28,8 @@ logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
 M=$SEQSOAC_MODELS
+# Each agent's run of the Chapter 4 comparison (`reproduce`, `long`): 3 seeds of 1024 envs.
+CHAPTER4_RUN="--seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000"
 
 run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not name it)
   # With STOP_SIGNAL (e.g. INT: a training command's Ctrl-C, which checkpoints and stops) the
@@ -191,11 +193,11 @@ reproduce)
   # step after it needs some seconds of the 10-minute slot too. REPRO_TRAIN_S: training seconds
   # per agent; REPRO_AGENTS: the agents (default all three), e.g. "options-chain" for one longer run.
   env=${3:-bring_ball}
+  # shellcheck disable=SC2086  # CHAPTER4_RUN is a list of arguments
   MUJOCO_GL=egl run "reproduce_$env" "${REPRO_LIMIT_S:-570}" python -m experiments.reproduce \
-    --env "$env" --seeds 3 --agents ${REPRO_AGENTS:-options-chain option-critic sac} \
-    --num-envs 1024 --time-limit "${REPRO_TRAIN_S:-180}" --out "$logs/repro_$env" --models "$M" \
-    --chunk-steps 100 --eval-episodes 4 --checkpoint-every 1000000 --no-tensorboard \
-    --video --override buffer_size=300000
+    --env "$env" --agents ${REPRO_AGENTS:-options-chain option-critic sac} \
+    --time-limit "${REPRO_TRAIN_S:-180}" --out "$logs/repro_$env" --models "$M" \
+    --checkpoint-every 1000000 --no-tensorboard --video $CHAPTER4_RUN
   if [ -d "$logs/repro_$env" ]; then
     rm -rf "$logs/repro_$env"/*/checkpoints
     tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
@@ -210,7 +212,7 @@ long)
   # LONG_LAST=1 adds the reference-physics check and the video. The run's record (metrics,
   # evaluation, figures; not the checkpoints, GBs of replay buffers) comes back in
   # LOGDIR/long_ENV.tgz after every call. LONG_ENV (bring_ball), LONG_AGENT (options-chain);
-  # LONG_ARGS replaces the run's settings (the `gpu` preset, 3 seeds of 1024 envs, as `reproduce`).
+  # LONG_ARGS replaces the run's settings (the `gpu` preset and CHAPTER4_RUN, as `reproduce`).
   env=${LONG_ENV:-bring_ball}
   dir=${LONG_DIR:-runs/long}/${env}__${LONG_AGENT:-options-chain}
   where=(--out "$dir")
@@ -227,11 +229,11 @@ long)
     [ -n "$check" ] && last+=(--check-physics "$check")
   fi
   status=0
-  # shellcheck disable=SC2086  # LONG_ARGS is a list of arguments
+  # shellcheck disable=SC2086  # LONG_ARGS and CHAPTER4_RUN are lists of arguments
   STOP_SIGNAL=INT MUJOCO_GL=egl run "long_$env" "${LONG_LIMIT_S:-530}" python -m "experiments.$env" \
     --agent "${LONG_AGENT:-options-chain}" --models "$M" --no-tensorboard \
     --time-limit $(( ${LONG_CALL:-1} * ${LONG_SLOT_S:-420} )) --checkpoint-every 50 \
-    ${LONG_ARGS:---preset gpu --seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000} \
+    ${LONG_ARGS:---preset gpu $CHAPTER4_RUN} \
     "${where[@]}" "${last[@]}" || status=$?
   found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
   [ -n "$found" ] && tar czf "$logs/long_$env.tgz" --exclude=checkpoints -C "$dir" .

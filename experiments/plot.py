@@ -151,7 +151,7 @@ def smooth(y: np.ndarray, k: int) -> np.ndarray:
 def fitted_title(title: str, width: int = 60) -> str:
     """A title broken into lines of at most `width` characters, so that a run's settings (its
     overrides name the group) stay inside a 6-inch figure instead of running off its edges."""
-    return "\n".join(textwrap.wrap(title, width)) or title
+    return "\n".join(textwrap.wrap(title, width))
 
 
 def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=None):
