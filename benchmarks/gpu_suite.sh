@@ -6,7 +6,7 @@
 #   bash benchmarks/gpu_suite.sh agents LOGDIR   # the baselines' training, the chain's against num_envs
 #   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
-#   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: knobs
+#   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: its contact cap
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh graphs LOGDIR   # XLA's command buffers for whole loops (CUDA graphs)
@@ -100,12 +100,14 @@ probes)
     --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain
   ;;
 fidelity)
-  # What holds bring_ball's `fidelity` (dm_control's solver options: 61,124 env steps/s at 16384
-  # envs on one H100 80GB, 0.61 of its goal) back, side by side in one process: its early-exit
-  # line search against MJX's scan, its float32 products against the GPU's TF32, and 12
-  # contacts to the solver against its 24 (the same physics while no more than 12 touch).
-  run fidelity_knobs 560 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
-    --num-envs 16384 --steps 20 --variants fidelity fidelity+scan-ls fidelity+tf32 fidelity+cap12
+  # What holds bring_ball's `fidelity` (dm_control's solver options) back from its goal, side by
+  # side in one process. With 12 contacts to the solver it is 1.34x its former 24 (83,495
+  # against 62,444 env steps/s at 16384 envs on one H200, 2026-12-21), 0.83 of the goal; its
+  # early-exit line search beat MJX's scan (1.33x) and TF32 products gave 1.01x. Left: the
+  # former 24 (`+cap24`, the ratio on this card) and `fast`'s 8 (exact while no more than 8
+  # touch, which scripted grasps reach).
+  run fidelity_knobs 400 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 20 --variants fidelity fidelity+cap24 fidelity+cap8
   ;;
 linesearch)
   # MJX's line search as a loop that stops when the batch has converged against MJX's scan
@@ -208,11 +210,15 @@ long)
   # folder (LONG_DIR, default runs/long) between them: each resumes the run found there with a
   # checkpoint (or starts it) and trains until the run's total training time reaches LONG_CALL
   # x LONG_SLOT_S seconds (call 1, 2, ...), checkpointing every 50 chunks; at its time limit it
-  # gets a Ctrl-C (which checkpoints the chunk in flight) before it is killed. The call with
-  # LONG_LAST=1 adds the reference-physics check and the video. The run's record (metrics,
-  # evaluation, figures; not the checkpoints, GBs of replay buffers) comes back in
-  # LOGDIR/long_ENV.tgz after every call. LONG_ENV (bring_ball), LONG_AGENT (options-chain);
-  # LONG_ARGS replaces the run's settings (the `gpu` preset and CHAPTER4_RUN, as `reproduce`).
+  # gets a Ctrl-C (which checkpoints the chunk in flight) before it is killed. The time limit
+  # ends the run, not its step count: without --total-steps in LONG_ARGS it is 10^9 per seed.
+  # The call with LONG_LAST=1 then evaluates the last checkpoint again, in commands of their
+  # own (`experiments.evaluate`, LONG_EVAL_S seconds each, default 150): the video, and the
+  # reference physics' check, so that a slow compile there costs no training (the training's
+  # own evaluation at its end may be cut by the time limit). The run's record (metrics, evaluations, figures, video; not the
+  # checkpoints, GBs of replay buffers) comes back in LOGDIR/long_ENV.tgz after every call.
+  # LONG_ENV (bring_ball), LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings
+  # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`).
   env=${LONG_ENV:-bring_ball}
   dir=${LONG_DIR:-runs/long}/${env}__${LONG_AGENT:-options-chain}
   where=(--out "$dir")
@@ -222,19 +228,30 @@ long)
   elif [ -d "$dir" ]; then
     rm -rf "$dir"  # a start that died before its first checkpoint: start again
   fi
-  last=()
   case $env in bring_ball) check=fidelity ;; door) check=thesis ;; *) check= ;; esac
-  if [ "${LONG_LAST:-0}" = 1 ]; then
-    last=(--video)
-    [ -n "$check" ] && last+=(--check-physics "$check")
-  fi
+  args=${LONG_ARGS:---preset gpu $CHAPTER4_RUN}
+  steps=()
+  [[ " $args " == *" --total-steps "* ]] || steps=(--total-steps 1000000000)
+  # The call's commands end by LONG_LIMIT_S; in the last call the two evaluations take their
+  # share of it from the training's.
+  limit=${LONG_LIMIT_S:-530} eval_s=${LONG_EVAL_S:-150}
+  [ "${LONG_LAST:-0}" = 1 ] && limit=$(( limit - 2 * eval_s ))
   status=0
-  # shellcheck disable=SC2086  # LONG_ARGS and CHAPTER4_RUN are lists of arguments
-  STOP_SIGNAL=INT MUJOCO_GL=egl run "long_$env" "${LONG_LIMIT_S:-530}" python -m "experiments.$env" \
+  # shellcheck disable=SC2086  # args is a list of arguments
+  STOP_SIGNAL=INT MUJOCO_GL=egl run "long_$env" "$limit" python -m "experiments.$env" \
     --agent "${LONG_AGENT:-options-chain}" --models "$M" --no-tensorboard \
     --time-limit $(( ${LONG_CALL:-1} * ${LONG_SLOT_S:-420} )) --checkpoint-every 50 \
-    ${LONG_ARGS:---preset gpu $CHAPTER4_RUN} \
-    "${where[@]}" "${last[@]}" || status=$?
+    $args "${steps[@]}" "${where[@]}" || status=$?
+  [ "$status" = 130 ] && status=0  # stopped by the time limit's Ctrl-C, after a checkpoint
+  found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
+  if [ "${LONG_LAST:-0}" = 1 ] && [ -n "$found" ]; then
+    MUJOCO_GL=egl run "long_${env}_video" "$eval_s" python -m experiments.evaluate \
+      "$found" --models "$M" --video || status=$?
+    if [ -n "$check" ]; then
+      run "long_${env}_$check" "$eval_s" python -m experiments.evaluate "$found" \
+        --models "$M" --physics "$check" || status=$?
+    fi
+  fi
   found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
   [ -n "$found" ] && tar czf "$logs/long_$env.tgz" --exclude=checkpoints -C "$dir" .
   exit "$status"

@@ -9,7 +9,9 @@ ratios between them are like for like. The variants:
   cones builds a per-contact cone Hessian; pyramidal cones have more rows (2·(condim-1) per
   contact) but only scalar constraints.
 - `capK` / `uncapped` (`max_contact_points`; bring_ball's `fast` keeps 8, 16 until 2026-12-17,
-  so its earlier rows named `fast` kept 16 and `fast+cap8` is the `fast` of now): MJX tests
+  so its earlier rows named `fast` kept 16 and `fast+cap8` is the `fast` of now; `fidelity`
+  keeps 12, 24 until 2026-12-21, so its earlier rows kept 24 and `fidelity+cap12` is the
+  `fidelity` of now): MJX tests
   every pair but passes only the K nearest contacts to the solver. Exact while at most K
   contacts are within margin at once (`--variants fast+uncapped --steps 0 --grasp N` counts
   them without a cap).
@@ -70,9 +72,12 @@ BRING_BALL_VARIANTS = {
     "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
     "fast+arm-walls": {"prune_by_reach": False},  # `fast` before 2026-12-15 (afternoon)
     "fidelity": {},
-    "fidelity+cap24": {"max_contact_points": 24},
-    # The same physics while no more than 12 touch at once (scripted grasps: 8 at most).
+    "fidelity+cap24": {"max_contact_points": 24},  # `fidelity` before 2026-12-21 (evening)
+    # `fidelity` since then (the name stays for old rows): the same physics while no more than
+    # 12 touch at once (scripted grasps: 8 at most).
     "fidelity+cap12": {"max_contact_points": 12},
+    # `fast`'s cap: exact while no more than 8 touch, which scripted grasps reach (no headroom).
+    "fidelity+cap8": {"max_contact_points": 8},
     "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
     "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
 }

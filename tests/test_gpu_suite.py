@@ -26,7 +26,8 @@ def group_limits() -> dict[str, list[int]]:
 def test_every_group_fits_one_slot():
     groups = group_limits()
     assert {"goals", "peer", "precision", "reproduce"} <= set(groups)
-    assert all(groups[g] for g in groups), groups  # each group parsed some commands
+    # Each group parsed some commands (`long` computes its limits: the test below runs it).
+    assert all(groups[g] for g in groups if g != "long"), groups
     over = {g: sum(v) for g, v in groups.items() if sum(v) > SLOT_S}
     assert not over, f"groups over {SLOT_S} s of time limits: {over}"
 
@@ -55,7 +56,7 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
         logs = tmp_path / f"logs{call}"
         subprocess.run(
             ["bash", SUITE, "long", str(logs)],
-            env=dict(env, LONG_CALL=str(call)),
+            env=dict(env, LONG_CALL=str(call), LONG_LAST=str(int(call == 2)), LONG_EVAL_S="120"),
             check=True,
             cwd=os.path.dirname(os.path.dirname(SUITE)),
             capture_output=True,
@@ -66,8 +67,44 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
             names = tar.getnames()
             assert not any("checkpoints" in n for n in names)
             metrics = next(n for n in names if n.endswith("metrics.jsonl"))
+            # The last call evaluates the checkpoint again, with the video.
+            assert any("eval_episode." in n for n in names) == (call == 2), names
             rows.append([json.loads(x) for x in tar.extractfile(metrics).read().splitlines()])
     first, second = rows
     assert first[-1]["perf/train_s"] >= 2.0 and second[-1]["perf/train_s"] >= 4.0
     assert second[: len(first)] == first  # call 2 went on from call 1's last chunk
     assert len(second) > len(first)
+
+
+def test_long_group_fits_one_slot(tmp_path):
+    """`long`'s commands, in a plain call and in the last (training, then the video and the
+    reference physics' evaluations), end within the slot: their time limits, and the grace
+    before a Ctrl-C'd command is killed, add up to no more than it."""
+    import subprocess
+
+    stub = tmp_path / "bin"
+    stub.mkdir()
+    (stub / "timeout").write_text('#!/bin/sh\necho "$@" >> "$LIMITS"\n')
+    (stub / "timeout").chmod(0o755)
+    for last in ("0", "1"):
+        limits = tmp_path / f"limits{last}"
+        env = dict(
+            os.environ,
+            PATH=f"{stub}{os.pathsep}{os.environ['PATH']}",
+            LIMITS=str(limits),
+            LONG_LAST=last,
+            LONG_DIR=str(tmp_path / "kept"),
+        )
+        ckpt = tmp_path / "kept" / "bring_ball__options-chain" / "run" / "checkpoints" / "c"
+        os.makedirs(ckpt, exist_ok=True)  # a run to resume: no training starts
+        subprocess.run(["bash", SUITE, "long", str(tmp_path / "logs")], env=env, check=True)
+        total = 0
+        commands = limits.read_text().splitlines()
+        for line in commands:
+            words = line.split()
+            grace = int(words[words.index("-k") + 1]) if "-k" in words else 0
+            limit = next(int(w) for w in words if w.isdigit() and w != str(grace))
+            total += limit + grace
+        assert len(commands) == (3 if last == "1" else 1), commands
+        assert "--total-steps 1000000000" in commands[0]  # the time limit ends the run
+        assert total <= SLOT_S, (last, total, commands)

@@ -14,10 +14,11 @@ reads them from there; a given folder is always preferred over the dm_control pa
 Two physics configs (`PHYSICS`), picked by name:
 - `fidelity`: dm_control's own options, untouched (Newton, elliptic cones, 100 iterations,
   50 line-search iterations, timestep 0.001 s, i.e. 10 substeps per 0.01 s control step), every
-  contact pair of the XML. MJX passes the solver only the 24 nearest of the 173 candidate
-  contacts (`max_contact_points`, see `fast`): the same physics while no more than 24 touch at
-  once (scripted grasps reach 8, random actions 7 in 16 reset states; the MJX-vs-CPU-MuJoCo test
-  checks it).
+  contact pair of the XML. MJX passes the solver only the 12 nearest of the 173 candidate
+  contacts (`max_contact_points`, see `fast`): the same physics while no more than 12 touch at
+  once (scripted grasps reach 8, random actions 7 in 16 reset states, and 12 slots give the
+  same grasps as 24; the MJX-vs-CPU-MuJoCo test checks it). 24 until 2026-12-21: 12 ran 1.34x
+  the env steps/s at 16384 envs on one NVIDIA H200, side by side.
   MJX's line search stops when the batch has converged instead of running all 50 iterations
   (`linesearch="while"`, envs/mjx_linesearch.py: the same values, about 2x on the CPU).
 - `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 5 solver / 5 line-search
@@ -113,7 +114,7 @@ class PhysicsConfig:
 
 PHYSICS: dict[str, PhysicsConfig] = {
     "fidelity": PhysicsConfig(
-        "fidelity", max_contact_points=24, linesearch="while", matmul_precision="highest"
+        "fidelity", max_contact_points=12, linesearch="while", matmul_precision="highest"
     ),
     "fast": PhysicsConfig(
         "fast",
