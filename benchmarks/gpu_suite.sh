@@ -43,6 +43,22 @@ run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not
   return "${PIPESTATUS[0]}"
 }
 
+pack_networks() {  # pack_networks FOLDER PREFIX [keep]: each run's networks to PREFIX_AGENT.tgz
+  # A run's networks alone (RUN/networks, MBs; its checkpoints, GBs, stay on the host) come
+  # back in an archive per run, so that each stays under the host's limit on one file; the
+  # run's record (metrics, evaluations, figures) comes back without them. Without `keep` they
+  # leave the folder.
+  local run agent
+  for run in "$1"/*/networks; do
+    [ -d "$run" ] || continue
+    run=$(basename "$(dirname "$run")")
+    agent=${run#*__}
+    agent=${agent%%__*}
+    tar czf "$2_$agent.tgz" -C "$1" "$run/networks"
+    [ "${3:-}" = keep ] || rm -rf "${1:?}/$run/networks"
+  done
+}
+
 case $group in
 goals)
   # Each goal's figure once: bring_ball's `fast` and `fidelity` env steps (the issue asks for
@@ -196,7 +212,8 @@ precision)
 reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
-  # checkpoints (replay buffers: GBs) are dropped and the rest packed into one archive
+  # checkpoints (replay buffers: GBs) are dropped, each run's networks packed apart
+  # (LOGDIR/repro_ENV_networks_AGENT.tgz, some MB each) and the rest into one archive
   # (LOGDIR/repro_ENV.tgz), so that a copy of LOGDIR only two folders deep keeps all of it.
   # REPRO_LIMIT_S (default 570) bounds the command, compiles and videos included; the archive
   # step after it needs some seconds of the 10-minute slot too. REPRO_TRAIN_S: training seconds
@@ -209,6 +226,7 @@ reproduce)
     --checkpoint-every 1000000 --no-tensorboard --video $CHAPTER4_RUN
   if [ -d "$logs/repro_$env" ]; then
     rm -rf "$logs/repro_$env"/*/checkpoints
+    pack_networks "$logs/repro_$env" "$logs/repro_${env}_networks"
     tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
   fi
   ;;
@@ -222,8 +240,10 @@ long)
   # The call with LONG_LAST=1 then evaluates the last checkpoint again, in commands of their
   # own (`experiments.evaluate`, LONG_EVAL_S seconds each, default 150): the video, and the
   # reference physics' check, so that a slow compile there costs no training (the training's
-  # own evaluation at its end may be cut by the time limit). The run's record (metrics, evaluations, figures, video; not the
-  # checkpoints, GBs of replay buffers) comes back in LOGDIR/long_ENV.tgz after every call.
+  # own evaluation at its end may be cut by the time limit). The run's record (metrics,
+  # evaluations, figures, video; not the checkpoints, GBs of replay buffers) comes back in
+  # LOGDIR/long_ENV.tgz after every call, its networks in LOGDIR/long_ENV_networks_AGENT.tgz
+  # (`experiments.evaluate` runs on them elsewhere: video, other physics).
   # LONG_ENV (bring_ball), LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings
   # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`).
   env=${LONG_ENV:-bring_ball}
@@ -260,7 +280,10 @@ long)
     fi
   fi
   found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
-  [ -n "$found" ] && tar czf "$logs/long_$env.tgz" --exclude=checkpoints -C "$dir" .
+  if [ -n "$found" ]; then
+    tar czf "$logs/long_$env.tgz" --exclude=checkpoints --exclude=networks -C "$dir" .
+    pack_networks "$dir" "$logs/long_${env}_networks" keep
+  fi
   exit "$status"
   ;;
 *)

@@ -468,7 +468,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
                 last = done_chunk == cfg.num_chunks or out_of_time or interrupted
                 if (done_chunk % args.checkpoint_every == 0 or last) and done_chunk != saved_chunk:
                     saving = True
-                    checkpoint.save(run_dir, done_chunk, ts, config_json)
+                    save_state(run_dir, done_chunk, ts, config_json)
                     saving, saved_chunk = False, done_chunk
                 if interrupted:
                     print(f"\ninterrupted: checkpointed chunk {done_chunk}")
@@ -479,13 +479,13 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     except KeyboardInterrupt:  # a second Ctrl-C: stop now, with the last finished chunk's state
         if not saving and done_chunk != saved_chunk and jax.process_count() == 1:
             print(f"\ninterrupted: checkpointing chunk {done_chunk}")
-            checkpoint.save(run_dir, done_chunk, ts, config_json)
+            save_state(run_dir, done_chunk, ts, config_json)
         raise SystemExit(130) from None
     except FloatingPointError as e:
         # The state before the bad chunk passed the check: keep it, so that a rescue loses no
         # chunk (every process sees the same metrics, so all stop and save here together).
         if done_chunk != saved_chunk:
-            checkpoint.save(run_dir, done_chunk, ts, config_json)
+            save_state(run_dir, done_chunk, ts, config_json)
         raise SystemExit(
             f"error: {e} (the last good checkpoint, chunk {done_chunk}, is in "
             f"{run_dir}/checkpoints; the same config replays the same NaN from it)"
@@ -628,6 +628,15 @@ def _agreed(value):
     from jax.experimental import multihost_utils
 
     return multihost_utils.broadcast_one_to_all(np.asarray(value)).item()
+
+
+def save_state(run_dir: str, chunk: int, ts, config_json: str) -> None:
+    """A checkpoint of the whole state, and the networks alone beside it (RUN/networks: they
+    come back with a run's record where the checkpoints stay behind; checkpoint.save_networks)."""
+    checkpoint.save(run_dir, chunk, ts, config_json)
+    networks = jax.device_get(_host_networks(ts))  # every process takes part in the gather
+    if jax.process_index() == 0:
+        checkpoint.save_networks(run_dir, chunk, networks, config_json)
 
 
 def _host_networks(ts):

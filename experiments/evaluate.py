@@ -1,6 +1,8 @@
 """Evaluate a run's latest checkpoint: `python -m experiments.evaluate RUN [--video]`.
 
-Rebuilds the env and learner from the run's `config.json`, restores the last checkpoint, runs
+Rebuilds the env and learner from the run's `config.json`, restores the last checkpoint's
+networks (or, in a run folder that came back without its checkpoints, the networks saved beside
+them: RUN/networks, seqsoac_jax/checkpoint.py), runs
 deterministic evaluation episodes (mean actions, greedy π_Ω, Bernoulli terminations) for every
 seed, and writes `eval.json` / `eval.npz` (max task potential, return, partition score, option
 use) and, with `--video`, an option-annotated video of seed 0's first episode.
@@ -120,9 +122,12 @@ def main(argv=None):
     config_path = os.path.join(a.run, "config.json")
     if not os.path.exists(config_path):
         raise SystemExit(f"error: {a.run!r} is not a run folder (no config.json)")
+    # The full checkpoint if the run has one, else the networks saved beside it (a run whose
+    # record came back from another host without its checkpoints).
     ckpt = checkpoint.latest(a.run)
-    if ckpt is None:
-        raise SystemExit(f"error: no checkpoint in {a.run!r}")
+    networks_path = checkpoint.saved_networks(a.run)
+    if ckpt is None and networks_path is None:
+        raise SystemExit(f"error: no checkpoint and no saved networks in {a.run!r}")
     with open(config_path) as f:
         config_json = f.read()
     config = json.loads(config_json)
@@ -147,7 +152,16 @@ def main(argv=None):
         trained = Learner(trained_env, agent, train, num_shards=learner.num_shards)
     keys = jax.random.split(jax.random.PRNGKey(0), train.num_seeds)
     like = jax.eval_shape(lambda k: distributed.init(trained, k), keys)
-    params, target_critic, chunk = checkpoint.load_networks(ckpt, like, config_json)
+    try:
+        if ckpt is not None:
+            params, target_critic, chunk = checkpoint.load_networks(ckpt, like, config_json)
+        else:
+            nets = (like.params, like.target_critic)
+            (params, target_critic), chunk = checkpoint.load_saved_networks(
+                networks_path, nets, config_json
+            )
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
     episodes = a.episodes or train.eval_episodes
     key = jax.random.PRNGKey(a.seed)
     summary, traj = evaluate_run(learner, params, target_critic, episodes, key, a.video)

@@ -5,6 +5,12 @@ per-option replay, count table, env states, current options, RNG, counters, runn
 statistics) is saved with orbax, beside a JSON record of the config and the chunk index.
 Restoring a checkpoint and going on gives the same result as a run that was never stopped
 (tested on the toy task). Evaluation reads the networks alone (`load_networks`).
+
+Beside the checkpoints, each save also writes the networks alone (`save_networks`: parameters
+and target critics, a few MB against the checkpoints' GBs of replay buffers) to RUN/networks.
+They travel with a run's record where the checkpoints cannot (a GPU host's disk), so that the
+run can still be evaluated, rendered and checked under other physics elsewhere
+(`experiments.evaluate` reads them when the run has no checkpoint); they cannot resume it.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 META = "meta.json"
+NETWORKS = "networks"  # RUN/networks/{networks.npz, meta.json}: the latest save's networks
 
 
 def latest(run_dir: str) -> str | None:
@@ -206,3 +213,37 @@ def _payload(state: Any) -> dict[str, np.ndarray]:
     MJX data has some, e.g. `act` of a model without actuator dynamics)."""
     leaves = jax.tree.leaves(state)
     return {_key(i): x for i, x in enumerate(leaves) if np.prod(np.shape(x)) > 0}
+
+
+def save_networks(run_dir: str, chunk: int, networks: Any, config_json: str) -> str:
+    """Write `networks` (host arrays: (params, target_critic)) after `chunk` chunks to
+    RUN/networks, replacing the former ones; the meta file goes last, as a checkpoint's."""
+    path = os.path.join(run_dir, NETWORKS)
+    os.makedirs(path, exist_ok=True)
+    if os.path.exists(os.path.join(path, META)):
+        os.remove(os.path.join(path, META))
+    arrays = {_key(i): np.asarray(x) for i, x in enumerate(jax.tree.leaves(networks))}
+    tmp = os.path.join(path, "networks.tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, os.path.join(path, "networks.npz"))
+    with open(os.path.join(path, META), "w") as f:
+        record = {"chunk": chunk, "config": json.loads(config_json), "layout": _layout(networks)}
+        json.dump(record, f, indent=2)
+    return path
+
+
+def saved_networks(run_dir: str) -> str | None:
+    """RUN/networks if a complete `save_networks` is there, else None."""
+    path = os.path.join(run_dir, NETWORKS)
+    return path if os.path.exists(os.path.join(path, META)) else None
+
+
+def load_saved_networks(path: str, like: Any, config_json: str) -> tuple[Any, int]:
+    """(networks, chunk) from a `save_networks` folder, in the structure of `like` ((params,
+    target_critic), arrays or `jax.eval_shape` structs); refuse another config's or layout's."""
+    meta = _meta(path, config_json)
+    if meta["layout"] != _layout(like):
+        raise ValueError(f"networks in {path} have another layout than this code's networks")
+    with np.load(os.path.join(path, "networks.npz")) as saved:
+        leaves = [jax.numpy.asarray(saved[_key(i)]) for i in range(len(jax.tree.leaves(like)))]
+    return jax.tree.unflatten(jax.tree.structure(like), leaves), int(meta["chunk"])

@@ -3,6 +3,7 @@
 import glob
 import json
 import os
+import shutil
 import sys
 
 import pytest
@@ -92,6 +93,18 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch, capsys):
     for name in used:
         assert abs(sum(r["share"] for r in switching[name].values()) - 1.0) < 1e-6
         assert all(0.0 <= r["beta"] <= 1.0 for r in switching[name].values())
+
+    # The run's record without its checkpoints (as it comes back from a GPU host) evaluates the
+    # same networks from RUN/networks; with neither, a clear error.
+    bare = tmp_path / "bare"
+    shutil.copytree(run, bare, ignore=shutil.ignore_patterns("checkpoints"))
+    again = evaluate.main([str(bare), "--video", "--episodes", "2"])
+    assert again["checkpoint_chunk"] == summary["checkpoint_chunk"] == 4
+    for k in ("eval/max_task_potential", "eval/episode_return", "eval/partition_score"):
+        assert again[k] == summary[k], k
+    shutil.rmtree(bare / checkpoint.NETWORKS)
+    with pytest.raises(SystemExit, match="no checkpoint and no saved networks"):
+        evaluate.main([str(bare)])
 
     out = plot.main([run, "--out", str(tmp_path / "figs")])
     figs = set(os.listdir(out))

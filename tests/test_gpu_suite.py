@@ -35,8 +35,8 @@ def test_every_group_fits_one_slot():
 def test_long_group_resumes_one_run_over_calls(tmp_path):
     """`long`: each call resumes the run folder the last left (the host's disk keeps it) and
     trains on to call x LONG_SLOT_S seconds of training in all; every call brings the folder
-    back without its checkpoints. A folder with no checkpoint (a start that died) is started
-    again."""
+    back without its checkpoints, and its networks apart. A folder with no checkpoint (a start
+    that died) is started again."""
     import json
     import subprocess
     import sys
@@ -65,11 +65,14 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
         assert len(runs) == 1 and runs[0].startswith("switches__")  # the same run, resumed
         with tarfile.open(logs / "long_switches.tgz") as tar:
             names = tar.getnames()
-            assert not any("checkpoints" in n for n in names)
+            assert not any("checkpoints" in n or "networks" in n for n in names)
             metrics = next(n for n in names if n.endswith("metrics.jsonl"))
             # The last call evaluates the checkpoint again, with the video.
             assert any("eval_episode." in n for n in names) == (call == 2), names
             rows.append([json.loads(x) for x in tar.extractfile(metrics).read().splitlines()])
+        # The networks come back apart (experiments.evaluate runs on them elsewhere).
+        with tarfile.open(logs / "long_switches_networks_options-chain.tgz") as tar:
+            assert any(n.endswith("/networks/networks.npz") for n in tar.getnames())
     first, second = rows
     assert first[-1]["perf/train_s"] >= 2.0 and second[-1]["perf/train_s"] >= 4.0
     assert second[: len(first)] == first  # call 2 went on from call 1's last chunk
