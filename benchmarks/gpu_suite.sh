@@ -33,29 +33,28 @@ CHAPTER4_RUN="--seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --ov
 
 run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not name it)
   # With STOP_SIGNAL (e.g. INT: a training command's Ctrl-C, which checkpoints and stops) the
-  # time limit sends that signal first and kills 60 s later. The status is the command's.
+  # time limit sends that signal first and kills 60 s later, and the status is the command's
+  # (130 after a Ctrl-C, 137 if killed); without it, a command stopped by its limit gives 124.
   local name=$1 limit=$2
   shift 2
   if [ -n "${ONLY:-}" ] && [[ " $ONLY " != *" $name "* ]]; then return; fi
   echo "== $name: $*"
-  timeout ${STOP_SIGNAL:+-s "$STOP_SIGNAL" -k 60} "$limit" "$@" 2>&1 \
+  timeout ${STOP_SIGNAL:+--preserve-status -s "$STOP_SIGNAL" -k 60} "$limit" "$@" 2>&1 \
     | grep -v "import warp\|import mujoco_warp" | tee "$logs/$name.log"
   return "${PIPESTATUS[0]}"
 }
 
-pack_networks() {  # pack_networks FOLDER PREFIX [keep]: each run's networks to PREFIX_AGENT.tgz
+pack_networks() {  # pack_networks ROOT SUB PREFIX [keep]: ROOT/SUB/RUN/networks to PREFIX_RUN.tgz
   # A run's networks alone (RUN/networks, MBs; its checkpoints, GBs, stay on the host) come
   # back in an archive per run, so that each stays under the host's limit on one file; the
-  # run's record (metrics, evaluations, figures) comes back without them. Without `keep` they
-  # leave the folder.
-  local run agent
-  for run in "$1"/*/networks; do
-    [ -d "$run" ] || continue
-    run=$(basename "$(dirname "$run")")
-    agent=${run#*__}
-    agent=${agent%%__*}
-    tar czf "$2_$agent.tgz" -C "$1" "$run/networks"
-    [ "${3:-}" = keep ] || rm -rf "${1:?}/$run/networks"
+  # paths in it are relative to ROOT, as in the run record's archive, so both unpack into the
+  # same run folder. Without `keep` they leave the folder (the record's archive goes without).
+  local path run
+  for path in "$1/$2"/*/networks; do
+    [ -d "$path" ] || continue
+    run=$(basename "$(dirname "$path")")
+    tar czf "${3}_$run.tgz" -C "$1" "$2/$run/networks"
+    [ "${4:-}" = keep ] || rm -rf "${path:?}"
   done
 }
 
@@ -213,7 +212,7 @@ reproduce)
   # The three agents x 3 seeds side by side for REPRO_TRAIN_S seconds of training each, then the
   # figures, the table, the physics check and each run's video (rendered with EGL); the
   # checkpoints (replay buffers: GBs) are dropped, each run's networks packed apart
-  # (LOGDIR/repro_ENV_networks_AGENT.tgz, some MB each) and the rest into one archive
+  # (LOGDIR/networks_RUN.tgz, some MB each) and the rest into one archive
   # (LOGDIR/repro_ENV.tgz), so that a copy of LOGDIR only two folders deep keeps all of it.
   # REPRO_LIMIT_S (default 570) bounds the command, compiles and videos included; the archive
   # step after it needs some seconds of the 10-minute slot too. REPRO_TRAIN_S: training seconds
@@ -226,7 +225,7 @@ reproduce)
     --checkpoint-every 1000000 --no-tensorboard --video $CHAPTER4_RUN
   if [ -d "$logs/repro_$env" ]; then
     rm -rf "$logs/repro_$env"/*/checkpoints
-    pack_networks "$logs/repro_$env" "$logs/repro_${env}_networks"
+    pack_networks "$logs" "repro_$env" "$logs/networks"
     tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
   fi
   ;;
@@ -236,13 +235,13 @@ long)
   # checkpoint (or starts it) and trains until the run's total training time reaches LONG_CALL
   # x LONG_SLOT_S seconds (call 1, 2, ...), checkpointing every 50 chunks; at its time limit it
   # gets a Ctrl-C (which checkpoints the chunk in flight) before it is killed. The time limit
-  # ends the run, not its step count: without --total-steps in LONG_ARGS it is 10^9 per seed.
+  # ends the run, not its step count: 10^9 per seed unless LONG_ARGS gives --total-steps.
   # The call with LONG_LAST=1 then evaluates the last checkpoint again, in commands of their
   # own (`experiments.evaluate`, LONG_EVAL_S seconds each, default 150): the video, and the
   # reference physics' check, so that a slow compile there costs no training (the training's
   # own evaluation at its end may be cut by the time limit). The run's record (metrics,
   # evaluations, figures, video; not the checkpoints, GBs of replay buffers) comes back in
-  # LOGDIR/long_ENV.tgz after every call, its networks in LOGDIR/long_ENV_networks_AGENT.tgz
+  # LOGDIR/long_ENV.tgz after every call, its networks in LOGDIR/networks_RUN.tgz
   # (`experiments.evaluate` runs on them elsewhere: video, other physics).
   # LONG_ENV (bring_ball), LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings
   # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`).
@@ -257,18 +256,21 @@ long)
   fi
   case $env in bring_ball) check=fidelity ;; door) check=thesis ;; *) check= ;; esac
   args=${LONG_ARGS:---preset gpu $CHAPTER4_RUN}
-  steps=()
-  [[ " $args " == *" --total-steps "* ]] || steps=(--total-steps 1000000000)
+  [[ " $args " == *" --physics $check "* ]] && check=  # trained under it: no check
   # The call's commands end by LONG_LIMIT_S; in the last call the two evaluations take their
   # share of it from the training's.
   limit=${LONG_LIMIT_S:-530} eval_s=${LONG_EVAL_S:-150}
   [ "${LONG_LAST:-0}" = 1 ] && limit=$(( limit - 2 * eval_s ))
+  if (( limit <= 0 )); then
+    echo "long: LONG_LIMIT_S ($LONG_LIMIT_S) leaves no time after 2 x LONG_EVAL_S ($eval_s)" >&2
+    exit 2
+  fi
   status=0
   # shellcheck disable=SC2086  # args is a list of arguments
   STOP_SIGNAL=INT MUJOCO_GL=egl run "long_$env" "$limit" python -m "experiments.$env" \
     --agent "${LONG_AGENT:-options-chain}" --models "$M" --no-tensorboard \
     --time-limit $(( ${LONG_CALL:-1} * ${LONG_SLOT_S:-420} )) --checkpoint-every 50 \
-    $args "${steps[@]}" "${where[@]}" || status=$?
+    --total-steps 1000000000 $args "${where[@]}" || status=$?
   [ "$status" = 130 ] && status=0  # stopped by the time limit's Ctrl-C, after a checkpoint
   found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
   if [ "${LONG_LAST:-0}" = 1 ] && [ -n "$found" ]; then
@@ -282,7 +284,7 @@ long)
   found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
   if [ -n "$found" ]; then
     tar czf "$logs/long_$env.tgz" --exclude=checkpoints --exclude=networks -C "$dir" .
-    pack_networks "$dir" "$logs/long_${env}_networks" keep
+    pack_networks "$dir" . "$logs/networks" keep
   fi
   exit "$status"
   ;;

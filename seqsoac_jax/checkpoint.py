@@ -223,12 +223,22 @@ def save_networks(run_dir: str, chunk: int, networks: Any, config_json: str) -> 
     if os.path.exists(os.path.join(path, META)):
         os.remove(os.path.join(path, META))
     arrays = {_key(i): np.asarray(x) for i, x in enumerate(jax.tree.leaves(networks))}
-    tmp = os.path.join(path, "networks.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, os.path.join(path, "networks.npz"))
-    with open(os.path.join(path, META), "w") as f:
-        record = {"chunk": chunk, "config": json.loads(config_json), "layout": _layout(networks)}
+    record = {"chunk": chunk, "config": json.loads(config_json), "layout": _layout(networks)}
+    with open(os.path.join(path, "networks.tmp.npz"), "wb") as f:
+        np.savez(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())  # the arrays are on disk before a meta file can name them
+    os.replace(os.path.join(path, "networks.tmp.npz"), os.path.join(path, "networks.npz"))
+    folder = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(folder)  # and so is the rename
+    finally:
+        os.close(folder)
+    with open(os.path.join(path, "meta.tmp.json"), "w") as f:
         json.dump(record, f, indent=2)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(os.path.join(path, "meta.tmp.json"), os.path.join(path, META))
     return path
 
 

@@ -71,8 +71,9 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
             assert any("eval_episode." in n for n in names) == (call == 2), names
             rows.append([json.loads(x) for x in tar.extractfile(metrics).read().splitlines()])
         # The networks come back apart (experiments.evaluate runs on them elsewhere).
-        with tarfile.open(logs / "long_switches_networks_options-chain.tgz") as tar:
-            assert any(n.endswith("/networks/networks.npz") for n in tar.getnames())
+        (networks,) = logs.glob("networks_switches__options-chain__*.tgz")
+        with tarfile.open(networks) as tar:  # paths as the record's: one run folder unpacked
+            assert any(n == f"./{runs[0]}/networks/networks.npz" for n in tar.getnames())
     first, second = rows
     assert first[-1]["perf/train_s"] >= 2.0 and second[-1]["perf/train_s"] >= 4.0
     assert second[: len(first)] == first  # call 2 went on from call 1's last chunk
@@ -87,12 +88,15 @@ def test_long_group_fits_one_slot(tmp_path):
 
     stub = tmp_path / "bin"
     stub.mkdir()
-    (stub / "timeout").write_text('#!/bin/sh\necho "$@" >> "$LIMITS"\n')
+    # The training command ends as at its limit: its Ctrl-C checkpointed, status 130.
+    (stub / "timeout").write_text(
+        '#!/bin/sh\necho "$@" >> "$LIMITS"\ncase "$*" in *"-s INT"*) exit 130;; esac\n'
+    )
     (stub / "timeout").chmod(0o755)
     for last in ("0", "1"):
         limits = tmp_path / f"limits{last}"
-        env = dict(
-            os.environ,
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("LONG_", "ONLY"))}
+        env.update(
             PATH=f"{stub}{os.pathsep}{os.environ['PATH']}",
             LIMITS=str(limits),
             LONG_LAST=last,
@@ -100,14 +104,43 @@ def test_long_group_fits_one_slot(tmp_path):
         )
         ckpt = tmp_path / "kept" / "bring_ball__options-chain" / "run" / "checkpoints" / "c"
         os.makedirs(ckpt, exist_ok=True)  # a run to resume: no training starts
+        # A training stopped by its limit's Ctrl-C is a call that worked (check=True).
         subprocess.run(["bash", SUITE, "long", str(tmp_path / "logs")], env=env, check=True)
         total = 0
         commands = limits.read_text().splitlines()
         for line in commands:
             words = line.split()
             grace = int(words[words.index("-k") + 1]) if "-k" in words else 0
-            limit = next(int(w) for w in words if w.isdigit() and w != str(grace))
-            total += limit + grace
+            total += int(words[words.index("python") - 1]) + grace
         assert len(commands) == (3 if last == "1" else 1), commands
         assert "--total-steps 1000000000" in commands[0]  # the time limit ends the run
         assert total <= SLOT_S, (last, total, commands)
+
+
+def test_reproduce_brings_each_runs_networks_back_apart(tmp_path):
+    """`reproduce` drops the checkpoints, packs each run's networks into an archive of its own
+    (each under the host's limit on one file) with the same paths as the record's archive, so
+    that both unpack into one run folder."""
+    import subprocess
+    import tarfile
+
+    stub = tmp_path / "bin"
+    stub.mkdir()
+    (stub / "timeout").write_text("#!/bin/sh\nexit 0\n")  # the training: already done
+    (stub / "timeout").chmod(0o755)
+    logs = tmp_path / "logs"
+    runs = ["bring_ball__sac__0__20261221-120000", "bring_ball__option-critic__0__20261221-120000"]
+    for run in runs:
+        for sub in ("networks", "checkpoints/ckpt_00000001"):
+            os.makedirs(logs / "repro_bring_ball" / run / sub)
+        (logs / "repro_bring_ball" / run / "networks" / "networks.npz").write_bytes(b"x")
+        (logs / "repro_bring_ball" / run / "config.json").write_text("{}")
+    env = dict(os.environ, PATH=f"{stub}{os.pathsep}{os.environ['PATH']}")
+    subprocess.run(["bash", SUITE, "reproduce", str(logs), "bring_ball"], env=env, check=True)
+    with tarfile.open(logs / "repro_bring_ball.tgz") as tar:
+        record = tar.getnames()
+    assert not any("checkpoints" in n or "networks" in n for n in record), record
+    for run in runs:
+        assert f"repro_bring_ball/{run}/config.json" in record
+        with tarfile.open(logs / f"networks_{run}.tgz") as tar:
+            assert f"repro_bring_ball/{run}/networks/networks.npz" in tar.getnames()

@@ -2,6 +2,7 @@
 bad input is refused with a clear message before anything compiles."""
 
 import json
+import os
 
 import jax
 import numpy as np
@@ -100,6 +101,21 @@ def test_resume_gives_the_same_run(tmp_path):
         strict=True,
     ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # The networks saved alone (what comes back without the checkpoints): the same arrays; a
+    # config other than the run's, or a save without its meta file, is refused.
+    nets = (resumed.params, resumed.target_critic)
+    folder = checkpoint.save_networks(str(tmp_path), 2, jax.device_get(nets), cfg)
+    assert checkpoint.saved_networks(str(tmp_path)) == folder
+    loaded, at = checkpoint.load_saved_networks(folder, (like.params, like.target_critic), cfg)
+    assert at == 2
+    for a, b in zip(jax.tree.leaves(loaded), jax.tree.leaves(nets), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    other = json.loads(cfg)
+    other["AgentConfig"]["gamma"] = 0.5
+    with pytest.raises(ValueError, match=r"another config \(differs in: AgentConfig\.gamma\)"):
+        checkpoint.load_saved_networks(folder, (like.params, like.target_critic), json.dumps(other))
+    os.remove(os.path.join(folder, checkpoint.META))
+    assert checkpoint.saved_networks(str(tmp_path)) is None
     for c in range(2, 4):
         resumed, m_resumed = chunk(resumed, t0(c))
 
