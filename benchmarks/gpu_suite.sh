@@ -116,17 +116,18 @@ probes)
   ;;
 fidelity)
   # What holds bring_ball's `fidelity` (dm_control's solver options) back from its goal, side by
-  # side in one process. With 12 contacts to the solver it is 1.34x its former 24 (83,495
+  # side in one process. With 12 contacts to the solver it was 1.34x its former 24 (83,495
   # against 62,444 env steps/s at 16384 envs on one H200, 2026-12-21), 0.83 of the goal; its
-  # early-exit line search beat MJX's scan (1.33x) and TF32 products gave 1.01x. Left: the
-  # former 24 (`+cap24`, the ratio on this card) and `fast`'s 8 (exact while no more than 8
-  # touch, which scripted grasps reach). Then XLA's command buffers for whole loops: its
-  # Newton and line-search loops run to the batch's slowest env, some hundred iterations of
-  # small kernels per control step, each iteration's predicate read back by the host; with
-  # WHILE and CONDITIONAL the loops stay on the device (a process of its own: the flag is read
-  # at start; `graphs` found nothing for `fast`, whose line search is a scan).
+  # early-exit line search beat MJX's scan (1.33x) and TF32 products gave 1.01x. Since then its
+  # line search stops at a slope float32 resolves (1.6x on the CPU): that against dm_control's
+  # tolerance (`+dm-lstol`, the 83,495 above), and `fast`'s 8 contacts (exact while no more
+  # than 8 touch, which scripted grasps reach). Then XLA's command buffers for whole loops: its
+  # Newton and line-search loops run to the batch's slowest env, each iteration's predicate
+  # read back by the host; with WHILE and CONDITIONAL the loops stay on the device (a process
+  # of its own: the flag is read at start; `graphs` found nothing for `fast`, whose line
+  # search is a scan).
   run fidelity_knobs 330 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
-    --num-envs 16384 --steps 20 --variants fidelity fidelity+cap24 fidelity+cap8
+    --num-envs 16384 --steps 20 --variants fidelity fidelity+dm-lstol fidelity+cap8
   XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
     run fidelity_graphs 150 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 20 --variants fidelity

@@ -46,6 +46,7 @@ def set_options(
     iterations: int | None = None,
     ls_iterations: int | None = None,
     cone: str | None = None,
+    ls_tolerance: float | None = None,
 ) -> mujoco.MjModel:
     """Write the given solver options into `m` (in place; returns it)."""
     if timestep is not None:
@@ -54,6 +55,8 @@ def set_options(
         m.opt.iterations = iterations
     if ls_iterations is not None:
         m.opt.ls_iterations = ls_iterations
+    if ls_tolerance is not None:
+        m.opt.ls_tolerance = ls_tolerance
     if cone is not None:
         if cone not in CONES:
             raise ValueError(f"unknown cone {cone!r}; valid: {CONES}")

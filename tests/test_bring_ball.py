@@ -7,6 +7,7 @@ envs; everything else runs on CPU MuJoCo, dm_control, or `jax.eval_shape`.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import importlib.util
 import types
@@ -125,6 +126,8 @@ def test_model_is_dm_controls_bring_ball_with_a_mocap_target():
     assert names(m, m.njnt, "joint") == names(ref, ref.njnt, "joint")
     for f in ("timestep", "iterations", "ls_iterations", "cone", "solver", "integrator"):
         assert getattr(m.opt, f) == getattr(ref.opt, f), f
+    # The one option changed: the line search stops at a slope float32 resolves (model.py).
+    assert ref.opt.ls_tolerance == 0.01 and m.opt.ls_tolerance == model.FLOAT32_LS_TOLERANCE
     np.testing.assert_array_equal(m.body_mass, ref.body_mass)
     np.testing.assert_array_equal(m.actuator_gear, ref.actuator_gear)
     assert m.nmocap == 1 and ref.nmocap == 0
@@ -492,9 +495,10 @@ def test_observation_matches_dm_control_after_steps(rollout):
 
 
 def test_fidelity_mjx_tracks_cpu_mujoco(fidelity, fast, resets):
-    """MJX `fidelity` vs mj_step on the same MjModel (dm_control's options), 100 control steps,
-    2 envs from reset states (ball rolling), random actions. Tolerance 1e-3 rad / 1e-3 m; the
-    measured deviation is ~5e-6 (float32 MJX vs float64 MuJoCo)."""
+    """MJX `fidelity` vs mj_step on the same MjModel with dm_control's options (its line-search
+    tolerance too), 100 control steps, 2 envs from reset states (ball rolling), random actions.
+    Tolerance 1e-3 rad / 1e-3 m; the measured deviation is ~5e-6 (float32 MJX vs float64
+    MuJoCo)."""
     n = 2
     start = jax.tree.map(lambda x: x[:n], resets)
     data = jax.vmap(lambda *f: fidelity._data0.replace(**dict(zip(DATA_FIELDS, f, strict=True))))(
@@ -512,9 +516,11 @@ def test_fidelity_mjx_tracks_cpu_mujoco(fidelity, fast, resets):
         return jax.lax.scan(body, s, actions)[1]
 
     q_mjx = np.asarray(run(start, actions))
+    reference = copy.deepcopy(fidelity.mj_model)
+    reference.opt.ls_tolerance = 0.01  # dm_control's (MuJoCo's default)
     for i in range(n):
         data0 = {f: np.asarray(getattr(start.data, f)[i]) for f in DATA_FIELDS}
-        q_cpu = cpu_rollout(fidelity.mj_model, data0, np.asarray(actions[:, i]))
+        q_cpu = cpu_rollout(reference, data0, np.asarray(actions[:, i]))
         q = np.concatenate([data0["qpos"][None], q_mjx[:, i]])
         dev = deviation(fidelity, q[:, None], q_cpu[:, None])
         for k, v in dev.items():

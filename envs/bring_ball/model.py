@@ -20,7 +20,11 @@ Two physics configs (`PHYSICS`), picked by name:
   same grasps as 24; the MJX-vs-CPU-MuJoCo test checks it). 24 until 2026-12-21: 12 ran 1.34x
   the env steps/s at 16384 envs on one NVIDIA H200, side by side.
   MJX's line search stops when the batch has converged instead of running all 50 iterations
-  (`linesearch="while"`, envs/mjx_linesearch.py: the same values, about 2x on the CPU).
+  (`linesearch="while"`, envs/mjx_linesearch.py: the same values, about 2x on the CPU), and
+  at a slope float32 can resolve (`ls_tolerance` 100 instead of 0.01, FLOAT32_LS_TOLERANCE):
+  CPU MuJoCo's trajectories are bit for bit those of dm_control's 0.01, MJX's move by 5e-6 rad
+  at most in 100 steps (its float32 drift from CPU MuJoCo: 1.4e-4), and the step runs 1.6x on
+  the CPU (since 2026-12-21; docs/bring_ball.md).
 - `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 5 solver / 5 line-search
   iterations, and contacts pruned by contype/conaffinity to the ones the task needs: ball vs
   every arm geom and vs floor/walls; the links that can reach the floor or walls (lower arm,
@@ -95,6 +99,7 @@ class PhysicsConfig:
     timestep: float | None = None
     iterations: int | None = None
     ls_iterations: int | None = None
+    ls_tolerance: float | None = None  # MuJoCo's: the line search stops at tolerance x this
     prune_contacts: bool = False
     cone: str | None = None  # "pyramidal" or "elliptic"
     max_contact_points: int | None = None  # MJX keeps the nearest this many contacts
@@ -112,9 +117,20 @@ class PhysicsConfig:
             raise ValueError(f"physics {self.name!r}: max_contact_points must be >= 1")
 
 
+# The line search's tolerance for float32: MuJoCo stops a search at |slope| < tolerance x
+# ls_tolerance x the search's scale, 1e-8 x 0.01 = 1e-10 with dm_control's options, which float64
+# meets; float32 MJX often cannot, and bisects to its resolution instead (24-30 steps, against
+# about 5, which under vmap every env of the batch pays). 100 asks for 1e-6, some 8 float32
+# epsilons (docs/bring_ball.md, "Physics").
+FLOAT32_LS_TOLERANCE = 100.0
+
 PHYSICS: dict[str, PhysicsConfig] = {
     "fidelity": PhysicsConfig(
-        "fidelity", max_contact_points=12, linesearch="while", matmul_precision="highest"
+        "fidelity",
+        max_contact_points=12,
+        linesearch="while",
+        matmul_precision="highest",
+        ls_tolerance=FLOAT32_LS_TOLERANCE,
     ),
     "fast": PhysicsConfig(
         "fast",
@@ -271,7 +287,7 @@ def load_model(
         numeric = f'<numeric name="max_contact_points" data="{cfg.max_contact_points}"/>'
         xml = xml.replace("</mujoco>", f"<custom>{numeric}</custom></mujoco>")
     m = mujoco.MjModel.from_xml_string(xml, assets)
-    set_options(m, cfg.timestep, cfg.iterations, cfg.ls_iterations, cfg.cone)
+    set_options(m, cfg.timestep, cfg.iterations, cfg.ls_iterations, cfg.cone, cfg.ls_tolerance)
     if cfg.prune_contacts:
         _prune_contacts(m, cfg.prune_by_reach)
     n_substeps(m)  # validates the timestep
