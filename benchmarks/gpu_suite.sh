@@ -6,7 +6,7 @@
 #   bash benchmarks/gpu_suite.sh agents LOGDIR   # the baselines' training, the chain's against num_envs
 #   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
-#   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: its contact cap
+#   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: solver knobs
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh graphs LOGDIR   # XLA's command buffers for whole loops (CUDA graphs)
@@ -115,11 +115,12 @@ probes)
     --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain
   ;;
 fidelity)
-  # What holds bring_ball's `fidelity` (dm_control's solver options) back from its goal, side by
+  # What holds bring_ball's `fidelity` (dm_control's solver options, envs/bring_ball/model.py says
+  # which differ) back from its goal, side by
   # side in one process. With 12 contacts to the solver it was 1.34x its former 24 (83,495
   # against 62,444 env steps/s at 16384 envs on one H200, 2026-12-21), 0.83 of the goal; its
   # early-exit line search beat MJX's scan (1.33x) and TF32 products gave 1.01x. Since then its
-  # line search stops at a slope float32 resolves (1.6x on the CPU): that against dm_control's
+  # line search stops at a slope float32 resolves (1.6x in one CPU sample): that against dm_control's
   # tolerance (`+dm-lstol`, the 83,495 above), and `fast`'s 8 contacts (exact while no more
   # than 8 touch, which scripted grasps reach). Then XLA's command buffers for whole loops: its
   # Newton and line-search loops run to the batch's slowest env, each iteration's predicate

@@ -25,7 +25,8 @@ ratios between them are like for like. The variants:
   or as MJX's fixed-length scan (envs/mjx_linesearch.py; the same values). `fast` and the
   door's `fast` scan (5 iterations), `fidelity` and the door's `thesis` loop (50).
 - `dm-lstol`: dm_control's line-search tolerance (0.01; `fidelity` asks 100 since
-  2026-12-21, the slope float32 resolves: envs/bring_ball/model.py).
+  2026-12-21, night, the slope float32 resolves: envs/bring_ball/model.py). Every earlier row
+  of `fidelity` or a `fidelity+...` variant ran 0.01.
 - `highest` / `tf32`: the physics' matrix products at float32 or at JAX's default, which an
   NVIDIA GPU from Ampere on runs in TF32 (envs/solver_options.py; a CPU computes float32 either
   way). `fidelity` and the door's `thesis` ask for float32 (since 2026-12-16, evening: earlier

@@ -124,9 +124,10 @@ def test_model_is_dm_controls_bring_ball_with_a_mocap_target():
     names = lambda mm, n, obj: [getattr(mm, obj)(i).name for i in range(n)]  # noqa: E731
     assert names(m, m.ngeom, "geom") == names(ref, ref.ngeom, "geom")
     assert names(m, m.njnt, "joint") == names(ref, ref.njnt, "joint")
-    for f in ("timestep", "iterations", "ls_iterations", "cone", "solver", "integrator"):
+    options = ("timestep", "iterations", "ls_iterations", "cone", "solver", "integrator")
+    for f in (*options, "tolerance"):
         assert getattr(m.opt, f) == getattr(ref.opt, f), f
-    # The one option changed: the line search stops at a slope float32 resolves (model.py).
+    # Changed: the line search stops at a slope float32 resolves (model.py).
     assert ref.opt.ls_tolerance == 0.01 and m.opt.ls_tolerance == model.FLOAT32_LS_TOLERANCE
     np.testing.assert_array_equal(m.body_mass, ref.body_mass)
     np.testing.assert_array_equal(m.actuator_gear, ref.actuator_gear)
@@ -495,10 +496,10 @@ def test_observation_matches_dm_control_after_steps(rollout):
 
 
 def test_fidelity_mjx_tracks_cpu_mujoco(fidelity, fast, resets):
-    """MJX `fidelity` vs mj_step on the same MjModel with dm_control's options (its line-search
-    tolerance too), 100 control steps, 2 envs from reset states (ball rolling), random actions.
-    Tolerance 1e-3 rad / 1e-3 m; the measured deviation is ~5e-6 (float32 MJX vs float64
-    MuJoCo)."""
+    """MJX `fidelity` vs mj_step on a copy of its MjModel with dm_control's line-search
+    tolerance restored (so dm_control's options throughout), 100 control steps, 2 envs from
+    reset states (ball rolling), random actions. Tolerance 1e-3 rad / 1e-3 m; the measured
+    deviation is ~5e-6 (float32 MJX vs float64 MuJoCo)."""
     n = 2
     start = jax.tree.map(lambda x: x[:n], resets)
     data = jax.vmap(lambda *f: fidelity._data0.replace(**dict(zip(DATA_FIELDS, f, strict=True))))(
@@ -525,6 +526,22 @@ def test_fidelity_mjx_tracks_cpu_mujoco(fidelity, fast, resets):
         dev = deviation(fidelity, q[:, None], q_cpu[:, None])
         for k, v in dev.items():
             assert v.max() < 1e-3, (k, v)
+
+
+def test_float32_line_search_tolerance_leaves_cpu_mujoco_unchanged(fidelity, resets):
+    """`fidelity`'s line-search tolerance (model.FLOAT32_LS_TOLERANCE, for float32 MJX) changes
+    nothing in float64 MuJoCo: from two reset states, 100 control steps of random actions give
+    the same trajectories as dm_control's 0.01."""
+    dm = copy.deepcopy(fidelity.mj_model)
+    dm.opt.ls_tolerance = 0.01
+    assert fidelity.mj_model.opt.ls_tolerance == model.FLOAT32_LS_TOLERANCE
+    actions = np.asarray(jax.random.uniform(jax.random.PRNGKey(5), (T_FID, 2, 5), minval=-1.0))
+    for i in range(2):
+        data0 = {f: np.asarray(getattr(resets.data, f)[i]) for f in DATA_FIELDS}
+        ours = cpu_rollout(fidelity.mj_model, data0, actions[:, i])
+        theirs = cpu_rollout(dm, data0, actions[:, i])
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9)
+        assert np.abs(np.diff(ours, axis=0)).max() > 1e-3  # the arm moved
 
 
 # --- adapters -------------------------------------------------------------------------------------

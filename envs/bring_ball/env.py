@@ -32,7 +32,8 @@ from envs.solver_options import RESET_PRECISION, matmul_precision
 class BringBallConfig:
     """Settings of `BringBall`; `envs.make("bring_ball", **overrides)` replaces fields."""
 
-    physics: str = "fidelity"  # "fidelity" (dm_control's options) or "fast" (see model.py)
+    physics: str = "fidelity"  # "fidelity" (dm_control's options, model.py says which differ)
+    # or "fast" (see model.py)
     episode_length: int = 500
     model_dir: str | None = None  # an exported model folder; None reads dm_control's XML
     ball_speed: float = 5.0  # initial |x-velocity| bound of the ball (dm_control's)

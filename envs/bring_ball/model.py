@@ -12,8 +12,9 @@ On a machine without dm_control, `export_model(folder)` (or `python -m envs.brin
 reads them from there; a given folder is always preferred over the dm_control package.
 
 Two physics configs (`PHYSICS`), picked by name:
-- `fidelity`: dm_control's own options, untouched (Newton, elliptic cones, 100 iterations,
-  50 line-search iterations, timestep 0.001 s, i.e. 10 substeps per 0.01 s control step), every
+- `fidelity`: dm_control's own options (Newton, elliptic cones, 100 iterations, 50
+  line-search iterations, timestep 0.001 s, i.e. 10 substeps per 0.01 s control step) but for
+  the line search's tolerance (below), every
   contact pair of the XML. MJX passes the solver only the 12 nearest of the 173 candidate
   contacts (`max_contact_points`, see `fast`): the same physics while no more than 12 touch at
   once (scripted grasps reach 8, random actions 7 in 16 reset states, and 12 slots give the
@@ -23,8 +24,8 @@ Two physics configs (`PHYSICS`), picked by name:
   (`linesearch="while"`, envs/mjx_linesearch.py: the same values, about 2x on the CPU), and
   at a slope float32 can resolve (`ls_tolerance` 100 instead of 0.01, FLOAT32_LS_TOLERANCE):
   CPU MuJoCo's trajectories are bit for bit those of dm_control's 0.01, MJX's move by 5e-6 rad
-  at most in 100 steps (its float32 drift from CPU MuJoCo: 1.4e-4), and the step runs 1.6x on
-  the CPU (since 2026-12-21; docs/bring_ball.md).
+  at most in 100 steps (its float32 drift from CPU MuJoCo: 1.4e-4), and the step ran 1.6x in
+  one CPU sample (since 2026-12-21; docs/bring_ball.md).
 - `fast`: tuned for MJX throughput: timestep 0.0025 s (4 substeps), 5 solver / 5 line-search
   iterations, and contacts pruned by contype/conaffinity to the ones the task needs: ball vs
   every arm geom and vs floor/walls; the links that can reach the floor or walls (lower arm,
