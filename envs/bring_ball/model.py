@@ -122,7 +122,7 @@ class PhysicsConfig:
 # ls_tolerance x the search's scale, 1e-8 x 0.01 = 1e-10 with dm_control's options, which float64
 # meets; float32 MJX often cannot, and bisects to its resolution instead (24-30 steps, against
 # about 5, which under vmap every env of the batch pays). 100 asks for 1e-6, some 8 float32
-# epsilons (docs/bring_ball.md, "Physics").
+# epsilons (docs/bring_ball.md, "Physics configs").
 FLOAT32_LS_TOLERANCE = 100.0
 
 PHYSICS: dict[str, PhysicsConfig] = {
