@@ -44,17 +44,16 @@ run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not
   return "${PIPESTATUS[0]}"
 }
 
-pack_networks() {  # pack_networks ROOT SUB PREFIX [keep]: ROOT/SUB/RUN/networks to PREFIX_RUN.tgz
+pack_networks() {  # pack_networks ROOT SUB PREFIX: ROOT/SUB/RUN/networks to PREFIX_RUN.tgz
   # A run's networks alone (RUN/networks, MBs; its checkpoints, GBs, stay on the host) come
-  # back in an archive per run, so that each stays under the host's limit on one file; the
-  # paths in it are relative to ROOT, as in the run record's archive, so both unpack into the
-  # same run folder. Without `keep` they leave the folder (the record's archive goes without).
+  # back in an archive per run, so that each stays under the host's limit on one file (the
+  # run record's archive leaves them out); the paths in it are relative to ROOT, as in the
+  # record's archive, so both unpack into the same run folder.
   local path run
   for path in "$1/$2"/*/networks; do
     [ -d "$path" ] || continue
     run=$(basename "$(dirname "$path")")
     tar czf "${3}_$run.tgz" -C "$1" "$2/$run/networks"
-    [ "${4:-}" = keep ] || rm -rf "${path:?}"
   done
 }
 
@@ -115,14 +114,13 @@ probes)
     --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain
   ;;
 fidelity)
-  # What holds bring_ball's `fidelity` (dm_control's solver options, envs/bring_ball/model.py says
-  # which differ) back from its goal, side by
-  # side in one process. With 12 contacts to the solver it was 1.34x its former 24 (83,495
-  # against 62,444 env steps/s at 16384 envs on one H200, 2026-12-21), 0.83 of the goal; its
-  # early-exit line search beat MJX's scan (1.33x) and TF32 products gave 1.01x. Since then its
-  # line search stops at a slope float32 resolves (1.6x in one CPU sample): that against dm_control's
-  # tolerance (`+dm-lstol`, the 83,495 above), and `fast`'s 8 contacts (exact while no more
-  # than 8 touch, which scripted grasps reach). Then XLA's command buffers for whole loops: its
+  # What holds bring_ball's `fidelity` (dm_control's solver options; envs/bring_ball/model.py
+  # says which differ) back from its goal, side by side in one process. With 12 contacts to the
+  # solver it was 1.34x its former 24 (83,495 against 62,444 env steps/s at 16384 envs on one
+  # H200, 2026-12-21), 0.83 of the goal; its early-exit line search beat MJX's scan (1.33x) and
+  # TF32 products gave 1.01x. Since then its line search stops at a slope float32 resolves (1.6x
+  # in one CPU sample): that against dm_control's tolerance (`+dm-lstol`, the 83,495 above), and
+  # `fast`'s 8 contacts (exact while no more than 8 touch, which scripted grasps reach). Then XLA's command buffers for whole loops: its
   # Newton and line-search loops run to the batch's slowest env, each iteration's predicate
   # read back by the host; with WHILE and CONDITIONAL the loops stay on the device (a process
   # of its own: the flag is read at start; `graphs` found nothing for `fast`, whose line
@@ -226,9 +224,9 @@ reproduce)
     --time-limit "${REPRO_TRAIN_S:-180}" --out "$logs/repro_$env" --models "$M" \
     --checkpoint-every 1000000 --no-tensorboard --video $CHAPTER4_RUN
   if [ -d "$logs/repro_$env" ]; then
-    rm -rf "$logs/repro_$env"/*/checkpoints
     pack_networks "$logs" "repro_$env" "$logs/networks"
-    tar czf "$logs/repro_$env.tgz" -C "$logs" "repro_$env" && rm -rf "${logs:?}/repro_$env"
+    tar czf "$logs/repro_$env.tgz" --exclude=checkpoints --exclude=networks -C "$logs" \
+      "repro_$env" && rm -rf "${logs:?}/repro_$env"
   fi
   ;;
 long)
@@ -283,10 +281,9 @@ long)
         --models "$M" --physics "$check" || status=$?
     fi
   fi
-  found=$(ls -d "$dir"/*/ 2>/dev/null | head -1)
   if [ -n "$found" ]; then
     tar czf "$logs/long_$env.tgz" --exclude=checkpoints --exclude=networks -C "$dir" .
-    pack_networks "$dir" . "$logs/networks" keep
+    pack_networks "$dir" . "$logs/networks"
   fi
   exit "$status"
   ;;

@@ -122,11 +122,7 @@ def main(argv=None):
     config_path = os.path.join(a.run, "config.json")
     if not os.path.exists(config_path):
         raise SystemExit(f"error: {a.run!r} is not a run folder (no config.json)")
-    # The full checkpoint if the run has one, else the networks saved beside it (a run whose
-    # record came back from another host without its checkpoints).
-    ckpt = checkpoint.latest(a.run)
-    networks_path = checkpoint.saved_networks(a.run)
-    if ckpt is None and networks_path is None:
+    if checkpoint.latest(a.run) is None and checkpoint.saved_networks(a.run) is None:
         raise SystemExit(f"error: no checkpoint and no saved networks in {a.run!r}")
     with open(config_path) as f:
         config_json = f.read()
@@ -153,13 +149,7 @@ def main(argv=None):
     keys = jax.random.split(jax.random.PRNGKey(0), train.num_seeds)
     like = jax.eval_shape(lambda k: distributed.init(trained, k), keys)
     try:
-        if ckpt is not None:
-            params, target_critic, chunk = checkpoint.load_networks(ckpt, like, config_json)
-        else:
-            nets = (like.params, like.target_critic)
-            (params, target_critic), chunk = checkpoint.load_saved_networks(
-                networks_path, nets, config_json
-            )
+        params, target_critic, chunk = checkpoint.load_run_networks(a.run, like, config_json)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     episodes = a.episodes or train.eval_episodes

@@ -224,28 +224,48 @@ def save_networks(run_dir: str, chunk: int, networks: Any, config_json: str) -> 
         os.remove(os.path.join(path, META))
     arrays = {_key(i): np.asarray(x) for i, x in enumerate(jax.tree.leaves(networks))}
     record = {"chunk": chunk, "config": json.loads(config_json), "layout": _layout(networks)}
-    with open(os.path.join(path, "networks.tmp.npz"), "wb") as f:
-        np.savez(f, **arrays)
-        f.flush()
-        os.fsync(f.fileno())  # the arrays are on disk before a meta file can name them
-    os.replace(os.path.join(path, "networks.tmp.npz"), os.path.join(path, "networks.npz"))
-    folder = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(folder)  # and so is the rename
-    finally:
-        os.close(folder)
-    with open(os.path.join(path, "meta.tmp.json"), "w") as f:
-        json.dump(record, f, indent=2)
+    # The arrays are on disk before a meta file can name them.
+    _write_durably(os.path.join(path, "networks.npz"), "wb", lambda f: np.savez(f, **arrays))
+    _write_durably(os.path.join(path, META), "w", lambda f: json.dump(record, f, indent=2))
+    return path
+
+
+def _write_durably(path: str, mode: str, write) -> None:
+    """`write(file)` into a temporary file, synced to disk, renamed to `path`, and the rename
+    synced too: a crash leaves the former file or the new one, never a part of it."""
+    tmp = f"{path}.tmp"
+    with open(tmp, mode) as f:
+        write(f)
         f.flush()
         os.fsync(f.fileno())
-    os.replace(os.path.join(path, "meta.tmp.json"), os.path.join(path, META))
-    return path
+    os.replace(tmp, path)
+    folder = os.open(os.path.dirname(path), os.O_RDONLY)
+    try:
+        os.fsync(folder)
+    finally:
+        os.close(folder)
 
 
 def saved_networks(run_dir: str) -> str | None:
     """RUN/networks if a complete `save_networks` is there, else None."""
     path = os.path.join(run_dir, NETWORKS)
     return path if os.path.exists(os.path.join(path, META)) else None
+
+
+def load_run_networks(run_dir: str, like: Any, config_json: str) -> tuple[dict, Any, int]:
+    """(params, target_critic, chunk) of a run: its latest checkpoint's (`load_networks`), or
+    where it has none (a record that came back without them), its saved networks. `like` is
+    the run's TrainState structure. FileNotFoundError if it has neither."""
+    ckpt = latest(run_dir)
+    if ckpt is not None:
+        return load_networks(ckpt, like, config_json)
+    saved = saved_networks(run_dir)
+    if saved is None:
+        raise FileNotFoundError(f"no checkpoint and no saved networks in {run_dir!r}")
+    (params, target_critic), chunk = load_saved_networks(
+        saved, (like.params, like.target_critic), config_json
+    )
+    return params, target_critic, chunk
 
 
 def load_saved_networks(path: str, like: Any, config_json: str) -> tuple[Any, int]:
