@@ -28,7 +28,14 @@ import time
 import jax
 import numpy as np
 
-from benchmarks.record import cpu_name, device_name, git_commit, write_row
+from benchmarks.record import (
+    DEVICE_LOOPS_HELP,
+    cpu_name,
+    device_loops_suffix,
+    device_name,
+    git_commit,
+    write_row,
+)
 
 DEFAULT_NUM_ENVS = (256, 1024, 4096, 16384)
 RESULTS = pathlib.Path(
@@ -151,7 +158,9 @@ def main(argv: list[str] | None = None) -> None:
     )  # fmt: skip
     parser.add_argument("--out", type=pathlib.Path, default=RESULTS)
     parser.add_argument("--no-record", action="store_true", help="print only")
+    parser.add_argument("--device-loops", action="store_true", help=DEVICE_LOOPS_HELP)
     args = parser.parse_args(argv)
+    suffix = device_loops_suffix(args.device_loops)
     physics_configs = _physics_configs(args.env)
     if args.configs is None:
         args.configs = list(DEFAULT_CONFIGS[args.env])
@@ -171,9 +180,9 @@ def main(argv: list[str] | None = None) -> None:
     for physics in args.configs:
         for n in args.num_envs:
             value = mjx_steps_per_second(physics, n, args.steps, args.model_dir, args.env)
-            rows.append({**base, "config": physics, "num_envs": n, "value": value})
+            rows.append({**base, "config": physics + suffix, "num_envs": n, "value": value})
             append(rows[-1], None if args.no_record else args.out)
-            print(f"{physics} num_envs={n}: {value:,.0f} env steps/s", flush=True)
+            print(f"{physics + suffix} num_envs={n}: {value:,.0f} env steps/s", flush=True)
 
     reference = "dm_control" if args.env == "bring_ball" else "robosuite"
     if args.reference_steps > 0 and importlib.util.find_spec(reference) is not None:

@@ -6,7 +6,7 @@
 #   bash benchmarks/gpu_suite.sh agents LOGDIR   # the baselines' training, the chain's against num_envs
 #   bash benchmarks/gpu_suite.sh scale  LOGDIR   # the env goals at larger batches, and fidelity's
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
-#   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: solver knobs
+#   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: solver knobs, loops on the GPU
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh graphs LOGDIR   # XLA's command buffers for whole loops (CUDA graphs)
@@ -115,21 +115,16 @@ probes)
   ;;
 fidelity)
   # What holds bring_ball's `fidelity` (dm_control's solver options; envs/bring_ball/model.py
-  # says which differ) back from its goal, side by side in one process. With 12 contacts to the
-  # solver it was 1.34x its former 24 (83,495 against 62,444 env steps/s at 16384 envs on one
-  # H200, 2026-12-21), 0.83 of the goal; its early-exit line search beat MJX's scan (1.33x) and
-  # TF32 products gave 1.01x. Since then its line search stops at a slope float32 resolves (1.6x
-  # in one CPU sample): that against dm_control's tolerance (`+dm-lstol`, the 83,495 above), and
-  # `fast`'s 8 contacts (exact while no more than 8 touch, which scripted grasps reach). Then XLA's command buffers for whole loops: its
-  # Newton and line-search loops run to the batch's slowest env, each iteration's predicate
-  # read back by the host; with WHILE and CONDITIONAL the loops stay on the device (a process
-  # of its own: the flag is read at start; `graphs` found nothing for `fast`, whose line
-  # search is a scan).
+  # says which differ) back from its goal, side by side in one process: `fidelity` (12 contacts
+  # to the solver, the line search stopping at a slope float32 resolves) against dm_control's
+  # line-search tolerance (`+dm-lstol`) and `fast`'s 8 contacts (exact while no more than 8
+  # touch, which scripted grasps reach). On one H200 (2026-12-21): 84,781, 76,712 and 129,650
+  # env steps/s at 16384 envs. Then `fidelity` with its loops kept on the GPU
+  # (seqsoac_jax.device_loops, a process of its own: XLA reads the flag at start): 103,184.
   run fidelity_knobs 330 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 20 --variants fidelity fidelity+dm-lstol fidelity+cap8
-  XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
-    run fidelity_graphs 150 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
-    --num-envs 16384 --steps 20 --variants fidelity
+  run fidelity_loops 150 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 20 --variants fidelity --device-loops
   ;;
 linesearch)
   # MJX's line search as a loop that stops when the batch has converged against MJX's scan

@@ -54,7 +54,7 @@ import dataclasses
 import datetime
 
 from benchmarks.env_throughput import RESULTS, append, mjx_steps_per_second
-from benchmarks.record import device_name, git_commit
+from benchmarks.record import DEVICE_LOOPS_HELP, device_loops_suffix, device_name, git_commit
 from envs import mjx_small_cholesky, mjx_tree_barrier
 from envs.bring_ball import model as bring_ball_model
 from envs.bring_ball.fidelity import grasp_table
@@ -133,6 +133,7 @@ def main(argv: list[str] | None = None) -> None:
         help="door: run the scripted opener's control steps in MJX (so the contact cap applies)",
     )
     p.add_argument("--no-record", action="store_true")
+    p.add_argument("--device-loops", action="store_true", help=DEVICE_LOOPS_HELP)
     args = p.parse_args(argv)
     variants = VARIANTS[args.env]
     names = args.variants or list(variants)
@@ -141,7 +142,8 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"unknown {args.env} variants {unknown}; valid: {list(variants)}")
     # `SEQSOAC_MJX_TREE_BARRIER=0` times MJX without envs/mjx_tree_barrier.py's barrier,
     # `SEQSOAC_MJX_SMALL_CHOLESKY=1` with envs/mjx_small_cholesky.py's unrolled factorizations.
-    suffix = "" if mjx_tree_barrier.install() else "+no-tree-barrier"
+    suffix = device_loops_suffix(args.device_loops)
+    suffix += "" if mjx_tree_barrier.install() else "+no-tree-barrier"
     suffix += "+small-cholesky" if mjx_small_cholesky.install() else ""
     base = {
         "benchmark": "physics_sweep",

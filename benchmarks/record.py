@@ -11,6 +11,20 @@ import subprocess
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results.jsonl")
 
 
+DEVICE_LOOPS_HELP = "keep XLA's loops on the GPU (seqsoac_jax.device_loops): a process of its own"
+
+
+def device_loops_suffix(on: bool) -> str:
+    """Turn on seqsoac_jax.device_loops where asked (before any device is touched); the suffix
+    that names it in a figure's config ("+device-loops"), or ""."""
+    if not on:
+        return ""
+    from seqsoac_jax import device_loops
+
+    device_loops.enable()
+    return "+device-loops"
+
+
 def device_name() -> str:
     """The GPU's name from the driver, or the CPU model and core count."""
     import jax
