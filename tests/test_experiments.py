@@ -343,6 +343,29 @@ def test_first_ctrl_c_stops_after_the_chunk_in_flight_with_its_checkpoint(tmp_pa
     assert [r["env_steps"] for r in rows] == [40, 80, 120]
 
 
+def test_ctrl_c_in_the_final_evaluation_exits_130_with_the_run_checkpointed(
+    tmp_path, monkeypatch, capsys
+):
+    """A time limit's signal that lands in the evaluation after training (its compile can take
+    minutes on a GPU) ends the command as a checkpointed stop, with the command that evaluates
+    the run, not a traceback."""
+    import glob
+
+    from experiments import common
+    from seqsoac_jax import checkpoint
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(common, "evaluate_run", interrupted)
+    with pytest.raises(SystemExit) as stop:
+        run_main(_interrupt_argv(tmp_path), monkeypatch)
+    assert stop.value.code == 130
+    (run,) = glob.glob(str(tmp_path / "switches__*"))
+    assert checkpoint.latest(run) is not None
+    assert f"python -m experiments.evaluate {run}" in capsys.readouterr().out
+
+
 def test_reproduce_passes_the_chains_own_settings_to_the_chain_alone():
     """An ablation of κ (`--override kappa=0.1`) trains the baselines beside it: they refuse a
     κ (option-critic omits it, sac has no terminations), so their runs go without it."""
