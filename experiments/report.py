@@ -19,6 +19,10 @@ solved, close or far apart, are no asymptote, and no agent has a time to 80 % to
 Runs evaluated under another physics config as well (`experiments.evaluate RUN --physics
 fidelity`) get a physics check: the evaluation's max potential under the training physics and
 under the other one, and whether the trained behaviour holds (within 10 % of the upper bound).
+
+Finals far apart are no verdict on the asymptotes either while an agent behind is still
+rising: its seed mean over the last fifth of its training above that over the fifth before by
+more than 10 % of the bound (runs cut by a time limit, not by convergence).
 """
 
 from __future__ import annotations
@@ -58,6 +62,16 @@ def last_finite_mean(vals: np.ndarray, last: int) -> np.ndarray:
     return out
 
 
+def late_fifths(mean: np.ndarray) -> tuple[float, float]:
+    """The seed-mean curve's mean over the fourth and the last fifth of its finite chunks: how
+    much it still rose at the end of training (NaN, NaN with fewer than 5 finite chunks)."""
+    vals = mean[np.isfinite(mean)]
+    if vals.size < 5:
+        return float("nan"), float("nan")
+    n = vals.size // 5
+    return float(vals[-2 * n : -n].mean()), float(vals[-n:].mean())
+
+
 def summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
     """env -> agent -> the table's numbers."""
     with warnings.catch_warnings():  # all-NaN slices (no finished episode) give NaN, quietly
@@ -94,6 +108,7 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e
             ]
             final_return = float(np.nanmean(last_finite_mean(returns[agent][1], last)))
+            late = late_fifths(mean)
             out.setdefault(env, {})[agent] = {
                 "seeds": vals.shape[0],
                 "env_steps": int(steps[-1]),
@@ -107,6 +122,7 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 # The partition score's definitions among the runs (seqsoac_jax.evaluation).
                 "partition_versions": versions,
                 "final_return": final_return,
+                "late_fifths": late,
                 "bound": bound,
             }
     return out
@@ -151,6 +167,20 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
             ev = ", ".join(f"{a} {v:.1f}" for a, v in finals.items())
             verdict = _verdict(ok, *finals.values())
             evidence = f"final max potential {ev}; spread {spread:.1f}"
+            best, bound = max(finals.values()), table[env]["sac"]["bound"]
+            rising = [  # behind the best and still rising at the end: no asymptote yet
+                (a, *table[env][a]["late_fifths"])
+                for a in agents
+                if finals[a] < best - SIMILAR * bound
+                and table[env][a]["late_fifths"][1] - table[env][a]["late_fifths"][0]
+                > SIMILAR * bound
+            ]
+            if verdict == "not reproduced" and rising:
+                verdict = "undetermined"
+                evidence += "; still rising at the end: " + ", ".join(
+                    f"{a} ({was:.1f} to {now:.1f} over the last two fifths of its training)"
+                    for a, was, now in rising
+                )
             if verdict != "undetermined" and all(
                 table[env][a]["steps_to_80"] is None for a in agents
             ):

@@ -98,8 +98,18 @@ def test_claim_verdicts_follow_the_numbers():
     assert verdicts["door: the chain's returns are higher than option-critic's"] == "reproduced"
     assert verdicts["bring_ball: all agents reach similar asymptotic potential"] == "not run"
 
-    low = {c: v for c, v, _ in report.claims(report.summarize(_door_runs(50.0), last=1))}
+    runs = _door_runs()
+    plateau = np.stack([np.r_[np.zeros(4), np.full(6, 50.0)]] * 2, 1)  # SAC stays at 50
+    runs[2] = _run("door", "sac", plateau, plateau, None)
+    low = {c: v for c, v, _ in report.claims(report.summarize(runs, last=1))}
     assert low["door: all agents reach similar asymptotic potential"] == "not reproduced"
+    # One still rising at the end (a time limit, not convergence, stopped it): no asymptote.
+    climbing = np.stack([np.r_[np.zeros(6), 20.0, 40.0, 60.0, 80.0]] * 2, 1)
+    runs[2] = _run("door", "sac", climbing, climbing, None)
+    rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+    verdict, evidence = rows["door: all agents reach similar asymptotic potential"]
+    assert verdict == "undetermined"
+    assert "sac (30.0 to 70.0 over the last two fifths of its training)" in evidence
 
     # Similar finals far below the bound (a short run at the reach stage) are no asymptote.
     flat = [
