@@ -84,6 +84,12 @@ BRING_BALL_VARIANTS = {
     "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
     "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
     "fidelity+dm-lstol": {"ls_tolerance": 0.01},  # `fidelity` before 2026-12-21 (night)
+    # One of `fast`'s departures each, to tell which one a policy trained under `fast` needs
+    # (`experiments.evaluate RUN --physics VARIANT` after `register`; docs/bring_ball.md).
+    "fidelity+pyramidal": {"cone": "pyramidal"},
+    "fidelity+dt2.5": {"timestep": 0.0025},
+    "fidelity+it5": {"iterations": 5, "ls_iterations": 5},
+    "fidelity+pruned": {"prune_contacts": True},
 }
 
 DOOR_VARIANTS = {

@@ -100,7 +100,8 @@ class Args:
     ~/.cache/seqsoac_jax/xla; "none": no cache"""
     device_loops: bool = False
     """keep XLA's while loops and conds on the GPU as command buffers (seqsoac_jax.device_loops):
-    1.22x bring_ball `fidelity`'s env steps/s on one H200, nothing for `fast`"""
+    1.22x bring_ball `fidelity`'s env step on one H200 (two processes), 0.97x `fast`'s on one
+    H100; its effect on the training step is unmeasured"""
     devices: int | None = None
     """devices to shard the envs over (data parallel); default: every device"""
     coordinator: str | None = None
@@ -504,7 +505,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         f"(+ {compile_s:.1f} s compile)"
     )
 
-    try:  # a Ctrl-C (or a time limit's signal) now costs the evaluation, not the run
+    try:  # a Ctrl-C now (a time limit's SIGINT) costs the evaluation, not the run
         # Every process evaluates the same networks on its own first device (so that all finish
         # together: JAX's shutdown waits for every process); process 0 writes the files.
         params, target_critic = _host_networks(ts)
@@ -554,10 +555,12 @@ def main(env_name: str, defaults: Args | None = None) -> str:
         ):  # the others wait for process 0's figures, not in JAX's shutdown
             _agreed(0)
     except KeyboardInterrupt:
-        print(
-            f"\ninterrupted after training; chunk {done_chunk} is checkpointed: "
-            f"python -m experiments.evaluate {run_dir} evaluates it"
-        )
+        if primary:
+            models = f" --models {args.models}" if args.models else ""
+            print(
+                f"\ninterrupted after training; chunk {done_chunk} is checkpointed: "
+                f"python -m experiments.evaluate {run_dir}{models} evaluates it"
+            )
         raise SystemExit(130) from None
     return run_dir
 

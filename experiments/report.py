@@ -20,9 +20,10 @@ Runs evaluated under another physics config as well (`experiments.evaluate RUN -
 fidelity`) get a physics check: the evaluation's max potential under the training physics and
 under the other one, and whether the trained behaviour holds (within 10 % of the upper bound).
 
-Finals far apart are no verdict on the asymptotes either while an agent behind is still
-rising: its seed mean over the last fifth of its training above that over the fifth before by
-more than 10 % of the bound (runs cut by a time limit, not by convergence).
+Finals far apart are no verdict on the asymptotes either while every agent behind is still
+rising: its seed mean over the last fifth of its training, and its final, above its mean over
+the fifth before by more than 10 % of the bound (runs cut by a time limit, not by convergence).
+One behind that has levelled off is a refutation.
 """
 
 from __future__ import annotations
@@ -64,9 +65,10 @@ def last_finite_mean(vals: np.ndarray, last: int) -> np.ndarray:
 
 def late_fifths(mean: np.ndarray) -> tuple[float, float]:
     """The seed-mean curve's mean over the fourth and the last fifth of its finite chunks: how
-    much it still rose at the end of training (NaN, NaN with fewer than 5 finite chunks)."""
+    much it still rose at the end of training (NaN, NaN with fewer than 10 finite chunks: a
+    fifth of one chunk is noise)."""
     vals = mean[np.isfinite(mean)]
-    if vals.size < 5:
+    if vals.size < 10:
         return float("nan"), float("nan")
     n = vals.size // 5
     return float(vals[-2 * n : -n].mean()), float(vals[-n:].mean())
@@ -168,14 +170,15 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
             verdict = _verdict(ok, *finals.values())
             evidence = f"final max potential {ev}; spread {spread:.1f}"
             best, bound = max(finals.values()), table[env]["sac"]["bound"]
-            rising = [  # behind the best and still rising at the end: no asymptote yet
-                (a, *table[env][a]["late_fifths"])
-                for a in agents
-                if finals[a] < best - SIMILAR * bound
-                and table[env][a]["late_fifths"][1] - table[env][a]["late_fifths"][0]
-                > SIMILAR * bound
+            behind = [a for a in agents if finals[a] < best - SIMILAR * bound]
+            # Behind the best and still rising at the end, its final too: no asymptote yet.
+            rising = [
+                (a, was, now)
+                for a in behind
+                for was, now in [table[env][a]["late_fifths"]]
+                if now - was > SIMILAR * bound and finals[a] - was > SIMILAR * bound
             ]
-            if verdict == "not reproduced" and rising:
+            if verdict == "not reproduced" and behind and len(rising) == len(behind):
                 verdict = "undetermined"
                 evidence += "; still rising at the end: " + ", ".join(
                     f"{a} ({was:.1f} to {now:.1f} over the last two fifths of its training)"

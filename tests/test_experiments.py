@@ -346,9 +346,8 @@ def test_first_ctrl_c_stops_after_the_chunk_in_flight_with_its_checkpoint(tmp_pa
 def test_ctrl_c_in_the_final_evaluation_exits_130_with_the_run_checkpointed(
     tmp_path, monkeypatch, capsys
 ):
-    """A time limit's signal that lands in the evaluation after training (its compile can take
-    minutes on a GPU) ends the command as a checkpointed stop, with the command that evaluates
-    the run, not a traceback."""
+    """A Ctrl-C (a time limit's SIGINT) that lands in the evaluation after training ends the
+    command as a checkpointed stop, with the command that evaluates the run, not a traceback."""
     import glob
 
     from experiments import common
@@ -358,12 +357,16 @@ def test_ctrl_c_in_the_final_evaluation_exits_130_with_the_run_checkpointed(
         raise KeyboardInterrupt
 
     monkeypatch.setattr(common, "evaluate_run", interrupted)
-    with pytest.raises(SystemExit) as stop:
-        run_main(_interrupt_argv(tmp_path), monkeypatch)
+    try:  # (a KeyboardInterrupt that got through would stop the whole pytest session)
+        with pytest.raises(SystemExit) as stop:
+            run_main(_interrupt_argv(tmp_path), monkeypatch)
+    except KeyboardInterrupt:
+        pytest.fail("the Ctrl-C in the evaluation got through")
     assert stop.value.code == 130
     (run,) = glob.glob(str(tmp_path / "switches__*"))
-    assert checkpoint.latest(run) is not None
-    assert f"python -m experiments.evaluate {run}" in capsys.readouterr().out
+    assert checkpoint.latest(run).endswith("ckpt_00000004")  # the last chunk: 160 env steps
+    out = capsys.readouterr().out
+    assert f"chunk 4 is checkpointed: python -m experiments.evaluate {run} evaluates it" in out
 
 
 def test_reproduce_passes_the_chains_own_settings_to_the_chain_alone():

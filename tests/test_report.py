@@ -110,6 +110,15 @@ def test_claim_verdicts_follow_the_numbers():
     verdict, evidence = rows["door: all agents reach similar asymptotic potential"]
     assert verdict == "undetermined"
     assert "sac (30.0 to 70.0 over the last two fifths of its training)" in evidence
+    # One that peaked and fell back is no longer rising; nor is a flat one beside a rising one.
+    fallen = np.stack([np.r_[np.zeros(4), 60.0, 100.0, 100.0, 100.0, 70.0, 50.0]] * 2, 1)
+    runs[2] = _run("door", "sac", fallen, fallen, None)
+    low = {c: v for c, v, _ in report.claims(report.summarize(runs, last=1))}
+    assert low["door: all agents reach similar asymptotic potential"] == "not reproduced"
+    runs[1] = _run("door", "option-critic", plateau, plateau / 3, 0.4)
+    runs[2] = _run("door", "sac", climbing, climbing, None)
+    low = {c: v for c, v, _ in report.claims(report.summarize(runs, last=1))}
+    assert low["door: all agents reach similar asymptotic potential"] == "not reproduced"
 
     # Similar finals far below the bound (a short run at the reach stage) are no asymptote.
     flat = [
