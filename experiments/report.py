@@ -39,6 +39,7 @@ from seqsoac_jax.config import EXECUTION_MODELS
 
 THRESHOLD = 0.8  # of the upper bound (the issue's "80 %")
 SIMILAR = 0.1  # final potentials within 10 % of the upper bound count as "similar"
+ALIKE = 1.25  # env steps to 80 % within this factor of each other count as "a similar level"
 
 
 def _train_seconds(run: dict) -> np.ndarray:
@@ -210,6 +211,22 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
         out.append((claim, verdict, evidence))
     else:
         out.append((claim, "not run", "needs all three agents on door"))
+    # Section 4.1.5 on bring_ball's sample efficiency: "the Option-Critic architecture exhibits
+    # the best performance, followed by the SAC and Options Chain agents showing a similar level".
+    claim = "bring_ball: option-critic learns fastest, SAC and the chain alike"
+    if need("bring_ball", *agents):
+        t = {a: table["bring_ball"][a]["steps_to_80"] for a in agents}
+        evidence = f"env steps to 80 %: {_fmt_steps(t)}"
+        if None in t.values():
+            verdict = "undetermined"  # an agent short of 80 % has no time to compare
+            evidence += f"; not every agent reached {THRESHOLD * 100:.0f} % of the bound"
+        else:
+            chain, oc, sac = (t[a] for a in agents)
+            alike = max(chain, sac) <= ALIKE * min(chain, sac)
+            verdict = _verdict(oc < min(chain, sac) and alike)
+        out.append((claim, verdict, evidence))
+    else:
+        out.append((claim, "not run", "needs all three agents on bring_ball"))
     for env in ("bring_ball", "door"):
         for claim, key, name in (
             (f"{env}: the chain's option use is cleaner than option-critic's", "partition",

@@ -267,3 +267,25 @@ def test_plot_refuses_runs_of_several_envs(monkeypatch, tmp_path):
     monkeypatch.setattr(plot, "load_runs", lambda paths: runs)
     with pytest.raises(SystemExit, match=r"one env at a time, got \['bring_ball', 'door'\]"):
         plot.main(["a", "b", "--out", str(tmp_path)])
+
+
+def test_bring_balls_sample_efficiency_claim():
+    """Section 4.1.5: option-critic first to its peak, SAC and the chain alike (within 1.25x)."""
+    claim = "bring_ball: option-critic learns fastest, SAC and the chain alike"
+
+    def verdict(chain_at, oc_at, sac_at):
+        def ramp(at):  # 100 (80 % of 125) first reached at chunk `at`
+            return np.stack([np.r_[np.zeros(at), np.full(12 - at, 110.0)]] * 2, 1)
+
+        runs = [
+            _run("bring_ball", a, ramp(at), ramp(at), None if a == "sac" else 0.5)
+            for a, at in zip(EXECUTION_MODELS, (chain_at, oc_at, sac_at), strict=True)
+        ]
+        rows = {c: (v, e) for c, v, e in report.claims(report.summarize(runs, last=1))}
+        return rows[claim]
+
+    assert verdict(9, 4, 8)[0] == "reproduced"  # 10,000 and 9,000 env steps: alike
+    assert verdict(11, 4, 6)[0] == "not reproduced"  # 12,000 against 7,000: not alike
+    assert verdict(9, 8, 7)[0] == "not reproduced"  # SAC first
+    v, evidence = verdict(12, 4, 6)  # the chain never got there
+    assert v == "undetermined" and "chain never" in evidence
