@@ -88,6 +88,7 @@ BRING_BALL_VARIANTS = {
     # (`experiments.evaluate RUN --physics VARIANT` after `register`; docs/bring_ball.md).
     "fidelity+pyramidal": {"cone": "pyramidal"},
     "fidelity+dt2.5": {"timestep": 0.0025},
+    "fidelity+dt2": {"timestep": 0.002},
     "fidelity+it5": {"iterations": 5, "ls_iterations": 5},
     "fidelity+pruned": {"prune_contacts": True},
 }
