@@ -8,6 +8,7 @@
 #   bash benchmarks/gpu_suite.sh probes LOGDIR   # where the time goes, and the opt-in speedups
 #   bash benchmarks/gpu_suite.sh fidelity LOGDIR  # bring_ball's `fidelity` against its goal: solver knobs, loops on the GPU
 #   bash benchmarks/gpu_suite.sh linesearch LOGDIR  # MJX's line search: early-exit loop vs scan
+#   bash benchmarks/gpu_suite.sh timestep LOGDIR  # bring_ball `fast` with a 2 ms timestep: its cost
 #   bash benchmarks/gpu_suite.sh xla    LOGDIR   # XLA's Triton GEMM emitter for every matmul
 #   bash benchmarks/gpu_suite.sh graphs LOGDIR   # XLA's command buffers for whole loops (CUDA graphs)
 #   bash benchmarks/gpu_suite.sh triage LOGDIR   # the env goals at larger batches, the door's cap and stages
@@ -23,7 +24,7 @@
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
 set -u
-group=${1:?goals, peer, agents, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce or long}
+group=${1:?goals, peer, agents, scale, probes, fidelity, timestep, linesearch, xla, graphs, triage, profile, precision, reproduce or long}
 logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
@@ -125,6 +126,14 @@ fidelity)
     --num-envs 16384 --steps 20 --variants fidelity fidelity+dm-lstol fidelity+cap8
   run fidelity_loops 150 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 20 --variants fidelity --device-loops
+  ;;
+timestep)
+  # bring_ball's `fast` with 5 substeps of 2 ms against its 4 of 2.5 ms, side by side in one
+  # process: SAC's policy trained under `fast` needs the 2.5 ms under `fidelity` physics (93.2
+  # with it, 79.0 with 2 ms, 46.4 with dm_control's 1 ms; docs/bring_ball.md), so a `fast` with a
+  # shorter step is the candidate for a training default whose policies hold. What it costs:
+  run timestep 200 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
+    --num-envs 16384 --steps 50 --variants fast fast+dt2
   ;;
 linesearch)
   # MJX's line search as a loop that stops when the batch has converged against MJX's scan
@@ -283,7 +292,7 @@ long)
   exit "$status"
   ;;
 *)
-  echo "unknown group $group (goals, peer, agents, scale, probes, fidelity, linesearch, xla, graphs, triage, profile, precision, reproduce, long)" >&2
+  echo "unknown group $group (goals, peer, agents, scale, probes, fidelity, timestep, linesearch, xla, graphs, triage, profile, precision, reproduce, long)" >&2
   exit 2
   ;;
 esac

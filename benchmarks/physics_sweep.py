@@ -1,7 +1,9 @@
 """What each MJX physics option costs on bring_ball or the door: env steps/s per variant.
 
 Each variant is a base config (bring_ball: `fast` or `fidelity`, envs/bring_ball/model.py; door:
-`fast` or `thesis`, envs/door/model.py) with some settings changed; all are timed by
+`fast` or `thesis`, envs/door/model.py) with some settings changed, named in those modules'
+`VARIANTS` (so that every command, training and evaluation too, takes one as a physics name);
+all are timed by
 `env_throughput.mjx_steps_per_second` (the full env step, random actions) in one process, so the
 ratios between them are like for like. The variants:
 
@@ -50,7 +52,6 @@ One JSON line per figure goes to benchmarks/results.jsonl (config = the variant'
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 
 from benchmarks.env_throughput import RESULTS, append, mjx_steps_per_second
@@ -61,62 +62,15 @@ from envs.bring_ball.fidelity import grasp_table
 from envs.door import model as door_model
 from envs.door.scripted import opener_table
 
-BRING_BALL_VARIANTS = {
-    "fast": {},
-    "fast+elliptic+uncapped": {"cone": "elliptic", "max_contact_points": None},  # `fast` before
-    "fast+elliptic": {"cone": "elliptic"},
-    "fast+uncapped": {"max_contact_points": None},
-    "fast+cap8": {"max_contact_points": 8},  # `fast` since 2026-12-17 (the name stays for old rows)
-    "fast+cap12": {"max_contact_points": 12},
-    "fast+cap16": {"max_contact_points": 16},  # `fast` before 2026-12-17
-    "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # `fast` before 2026-12-15
-    "fast+dt5": {"timestep": 0.005},
-    "fast+while-ls": {"linesearch": "while"},
-    "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
-    "fast+arm-walls": {"prune_by_reach": False},  # `fast` before 2026-12-15 (afternoon)
-    "fidelity": {},
-    "fidelity+cap24": {"max_contact_points": 24},  # `fidelity` before 2026-12-21 (evening)
-    # `fidelity` since then (the name stays for old rows): the same physics while no more than
-    # 12 touch at once (scripted grasps: 8 at most).
-    "fidelity+cap12": {"max_contact_points": 12},
-    # `fast`'s cap: exact while no more than 8 touch, which scripted grasps reach (no headroom).
-    "fidelity+cap8": {"max_contact_points": 8},
-    "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
-    "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
-    "fidelity+dm-lstol": {"ls_tolerance": 0.01},  # `fidelity` before 2026-12-21 (night)
-    # One of `fast`'s departures each, to tell which one a policy trained under `fast` needs
-    # (`experiments.evaluate RUN --physics VARIANT` after `register`; docs/bring_ball.md).
-    "fidelity+pyramidal": {"cone": "pyramidal"},
-    "fidelity+dt2.5": {"timestep": 0.0025},
-    "fidelity+dt2": {"timestep": 0.002},
-    "fidelity+it5": {"iterations": 5, "ls_iterations": 5},
-    "fidelity+pruned": {"prune_contacts": True},
-}
-
-DOOR_VARIANTS = {
-    "fast": {},
-    "fast+elliptic": {"cone": "elliptic"},
-    "fast+cap12": {"max_contact_points": 12},  # door `fast` before 2026-12-15 (evening)
-    "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # door `fast` before 2026-12-15
-    "fast+while-ls": {"linesearch": "while"},
-    "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
-    "thesis": {},
-    "thesis+scan-ls": {"linesearch": "scan"},
-}
-
+BRING_BALL_VARIANTS = bring_ball_model.VARIANTS
+DOOR_VARIANTS = door_model.VARIANTS
 VARIANTS = {"bring_ball": BRING_BALL_VARIANTS, "door": DOOR_VARIANTS}
 
 
 def register(env: str, name: str) -> str:
-    """Register the variant `name` ("<base>+<changes>") of `env` as a physics config."""
-    base, changes = name.split("+", 1)[0], VARIANTS[env][name]
-    if name != base:
-        if env == "bring_ball":
-            cfg = bring_ball_model.PHYSICS[base]
-            bring_ball_model.register_physics(dataclasses.replace(cfg, name=name, **changes))
-        else:
-            cfg = door_model.PHYSICS[base]
-            door_model.register_physics(name, dataclasses.replace(cfg, **changes))
+    """Register the variant `name` ("<base>+<changes>") of `env` as a physics config (every
+    command resolves a variant's name by itself; this makes it appear in PHYSICS now)."""
+    (bring_ball_model if env == "bring_ball" else door_model).physics_config(name)
     return name
 
 

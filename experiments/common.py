@@ -129,6 +129,12 @@ def use_compile_cache(folder: str = "default") -> str | None:
     return folder
 
 
+def physics_suffix(physics: str) -> str:
+    """The file-name suffix of an evaluation under another physics config (eval_<NAME>.json):
+    the name, with a variant's "/" (e.g. `fast+it10/10`) as "-"."""
+    return "_" + physics.replace("/", "-")
+
+
 def _finite(x: float, spec: str, otherwise: str = "-") -> str:
     return format(x, spec) if np.isfinite(x) else otherwise
 
@@ -527,7 +533,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             )
             checked["eval/physics"] = args.check_physics
             if primary:
-                suffix = f"_{args.check_physics}"
+                suffix = physics_suffix(args.check_physics)
                 save_evaluation(run_dir, checked, checked_traj, learner.spec.names, suffix)
                 print(
                     f"evaluation under {args.check_physics!r} physics:",

@@ -93,7 +93,13 @@ def undone_table(undone: dict) -> str:
 
 
 def main(argv=None):
-    from experiments.common import brief_summary, evaluate_run, save_evaluation, use_compile_cache
+    from experiments.common import (
+        brief_summary,
+        evaluate_run,
+        physics_suffix,
+        save_evaluation,
+        use_compile_cache,
+    )
     from seqsoac_jax.train import Learner
 
     p = argparse.ArgumentParser(description="Evaluate a run's latest checkpoint.")
@@ -138,7 +144,7 @@ def main(argv=None):
         env = envs.make_simulated(run["env"], physics, a.models, **env_cfg)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
-    suffix = "" if physics == run["physics"] else f"_{physics}"
+    suffix = "" if physics == run["physics"] else physics_suffix(physics)
     learner = Learner(env, agent, train, num_shards=run.get("devices", 1))
     # The checkpoint holds the env states of the run's own physics (their contact arrays differ
     # between configs): its structure locates the networks, the only leaves read.

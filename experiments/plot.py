@@ -55,7 +55,9 @@ def load_run(run_dir: str) -> dict:
     for name in sorted(os.listdir(run_dir)):
         if name.startswith("eval_") and name.endswith(".json"):
             with open(os.path.join(run_dir, name)) as f:
-                other[name[len("eval_") : -len(".json")]] = json.load(f)
+                summary_other = json.load(f)
+            physics = summary_other.get("eval/physics") or name[len("eval_") : -len(".json")]
+            other[physics] = summary_other
     return {
         "dir": run_dir,
         "agent": config["AgentConfig"]["execution"],

@@ -116,6 +116,19 @@ def test_unknown_physics_and_settings_are_rejected():
         envs.make("no_such_env")
 
 
+def test_a_variant_is_a_physics_name_everywhere():
+    """`fidelity+dt2.5` (a VARIANTS name) is fidelity with fast's timestep, for any command: the
+    env factory takes it, its model has 4 substeps, and its evaluation files name it safely."""
+    from experiments.common import physics_suffix
+
+    cfg = model.physics_config("fidelity+dt2.5")
+    assert cfg == dataclasses.replace(model.PHYSICS["fidelity"], name=cfg.name, timestep=0.0025)
+    assert model.n_substeps(model.load_model("fidelity+dt2.5")) == 4
+    with pytest.raises(ValueError, match=r"or a variant: \[.*'fidelity\+dt2\.5'"):
+        model.physics_config("fidelity+dt3")
+    assert physics_suffix("fast+it10/10") == "_fast+it10-10"
+
+
 def test_model_is_dm_controls_bring_ball_with_a_mocap_target():
     from dm_control.suite import manipulator
 

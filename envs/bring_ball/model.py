@@ -152,10 +152,57 @@ def register_physics(cfg: PhysicsConfig) -> None:
     PHYSICS[cfg.name] = cfg
 
 
+# Named departures from a config, "<base>+<change>" (benchmarks/physics_sweep.py times them,
+# docs/bring_ball.md evaluates trained policies under them); every command takes one as a
+# physics name: `physics_config` registers it on first use.
+VARIANTS: dict[str, dict] = {
+    "fast": {},
+    "fast+elliptic+uncapped": {"cone": "elliptic", "max_contact_points": None},  # `fast` before
+    "fast+elliptic": {"cone": "elliptic"},
+    "fast+uncapped": {"max_contact_points": None},
+    "fast+cap8": {"max_contact_points": 8},  # `fast` since 2026-12-17 (the name stays for old rows)
+    "fast+cap12": {"max_contact_points": 12},
+    "fast+cap16": {"max_contact_points": 16},  # `fast` before 2026-12-17
+    "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # `fast` before 2026-12-15
+    "fast+dt5": {"timestep": 0.005},
+    # 5 substeps of 2 ms instead of 4 of 2.5: SAC's policy trained under `fast` held under
+    # `fidelity` with 2.5 ms and not with 1 ms (docs/bring_ball.md); what a shorter step costs.
+    "fast+dt2": {"timestep": 0.002},
+    "fast+while-ls": {"linesearch": "while"},
+    "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
+    "fast+arm-walls": {"prune_by_reach": False},  # `fast` before 2026-12-15 (afternoon)
+    "fidelity": {},
+    "fidelity+cap24": {"max_contact_points": 24},  # `fidelity` before 2026-12-21 (evening)
+    # `fidelity` since then (the name stays for old rows): the same physics while no more than
+    # 12 touch at once (scripted grasps: 8 at most).
+    "fidelity+cap12": {"max_contact_points": 12},
+    # `fast`'s cap: exact while no more than 8 touch, which scripted grasps reach (no headroom).
+    "fidelity+cap8": {"max_contact_points": 8},
+    "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
+    "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
+    "fidelity+dm-lstol": {"ls_tolerance": 0.01},  # `fidelity` before 2026-12-21 (night)
+    # One of `fast`'s departures each, to tell which one a policy trained under `fast` needs
+    # (`experiments.evaluate RUN --physics VARIANT` after `register`; docs/bring_ball.md).
+    "fidelity+pyramidal": {"cone": "pyramidal"},
+    "fidelity+dt2.5": {"timestep": 0.0025},
+    "fidelity+dt2": {"timestep": 0.002},
+    "fidelity+it5": {"iterations": 5, "ls_iterations": 5},
+    "fidelity+pruned": {"prune_contacts": True},
+}
+
+
 def physics_config(name: str) -> PhysicsConfig:
-    """The named physics config; `ValueError` naming the valid ones otherwise."""
+    """The named physics config, or a VARIANTS one (registered now); `ValueError` naming the
+    valid ones otherwise."""
+    if name not in PHYSICS and name in VARIANTS:
+        base = name.split("+", 1)[0]
+        register_physics(dataclasses.replace(PHYSICS[base], name=name, **VARIANTS[name]))
     if name not in PHYSICS:
-        raise ValueError(f"unknown physics {name!r}; valid choices: {sorted(PHYSICS)}")
+        bases = sorted(k for k in PHYSICS if "+" not in k)
+        raise ValueError(
+            f"unknown physics {name!r}; valid choices: {bases}, or a variant: "
+            f"{sorted(set(VARIANTS) - set(bases))}"
+        )
     return PHYSICS[name]
 
 

@@ -106,9 +106,31 @@ def register_physics(name: str, cfg: DoorPhysics) -> None:
     PHYSICS[name] = cfg
 
 
+# Named departures from a config, "<base>+<change>" (benchmarks/physics_sweep.py times them);
+# every command takes one as a physics name: `physics_config` registers it on first use.
+VARIANTS: dict[str, dict] = {
+    "fast": {},
+    "fast+elliptic": {"cone": "elliptic"},
+    "fast+cap12": {"max_contact_points": 12},  # door `fast` before 2026-12-15 (evening)
+    "fast+it10/10": {"iterations": 10, "ls_iterations": 10},  # door `fast` before 2026-12-15
+    "fast+while-ls": {"linesearch": "while"},
+    "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
+    "thesis": {},
+    "thesis+scan-ls": {"linesearch": "scan"},
+}
+
+
 def physics_config(physics: str) -> DoorPhysics:
+    """The named physics config, or a VARIANTS one (registered now); `ValueError` otherwise."""
+    if physics not in PHYSICS and physics in VARIANTS:
+        base = physics.split("+", 1)[0]
+        register_physics(physics, dataclasses.replace(PHYSICS[base], **VARIANTS[physics]))
     if physics not in PHYSICS:
-        raise ValueError(f"unknown physics {physics!r}; valid: {sorted(PHYSICS)}")
+        bases = sorted(k for k in PHYSICS if "+" not in k)
+        raise ValueError(
+            f"unknown physics {physics!r}; valid: {bases}, or a variant: "
+            f"{sorted(set(VARIANTS) - set(bases))}"
+        )
     return PHYSICS[physics]
 
 
