@@ -131,11 +131,13 @@ DEFAULT_CONFIGS = {"bring_ball": ("fast", "fidelity"), "door": ("fast", "thesis"
 
 
 def _physics_configs(env: str) -> list[str]:
+    """The env's physics configs and their variants (envs/<env>/model.py: any command takes
+    either by name)."""
     if env == "bring_ball":
-        from envs.bring_ball.model import PHYSICS
+        from envs.bring_ball.model import PHYSICS, VARIANTS
     else:
-        from envs.door.model import PHYSICS
-    return sorted(PHYSICS)
+        from envs.door.model import PHYSICS, VARIANTS
+    return sorted(set(PHYSICS) | set(VARIANTS))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -131,7 +131,7 @@ timestep)
   # bring_ball's `fast` with 5 substeps of 2 ms against its 4 of 2.5 ms, side by side in one
   # process: SAC's policy trained under `fast` needs the 2.5 ms under `fidelity` physics (93.2
   # with it, 79.0 with 2 ms, 46.4 with dm_control's 1 ms; docs/bring_ball.md), so a `fast` with a
-  # shorter step is the candidate for a training default whose policies hold. What it costs:
+  # shorter step is a candidate training default (whether its policies hold is untested). Its cost:
   run timestep 200 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 50 --variants fast fast+dt2
   ;;

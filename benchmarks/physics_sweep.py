@@ -20,7 +20,8 @@ ratios between them are like for like. The variants:
 - `itI/L`: Newton iterations / line-search iterations (`fast`: 5/5; 10/10 until 2026-12-15, so
   earlier rows named `fast` and `fast+dt5` in results.jsonl ran 10/10, and `fast+it5/5` is the
   `fast` of now).
-- `dt5`: a 0.005 s timestep, 2 physics steps per 0.01 s control step (`fast`: 0.0025 s, 4).
+- `dt5`, `dt2`, `dt2.5`: a 0.005, 0.002 or 0.0025 s timestep, 2, 5 or 4 physics steps per 0.01 s
+  control step (`fast`: 0.0025 s, 4; `fidelity`: 0.001 s, 10).
 - `arm-walls`: the arm links' pairs with the walls kept (`fast` prunes those that
   `envs.bring_ball.model.arm_reach` proves cannot touch; the same physics).
 - `while-ls` / `scan-ls`: MJX's line search as a loop that stops when the batch has converged,

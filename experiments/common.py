@@ -60,7 +60,8 @@ class Args:
     """hyperparameter preset: thesis | fast | gpu (bring_ball and door; see seqsoac_jax.presets)"""
     physics: str = "fast"
     """physics config of the MuJoCo envs (bring_ball: fast | fidelity; door: fast | thesis |
-    robosuite); the toy task has none"""
+    robosuite), or one of their variants (envs/<env>/model.py VARIANTS, e.g. fast+dt2); the toy
+    task has none"""
     models: str | None = None
     """folder of exported models (<models>/bring_ball, <models>/door) for machines without
     dm_control / robosuite; default $SEQSOAC_MODELS, else the installed packages"""

@@ -216,14 +216,25 @@ def claims(table: dict[str, dict[str, dict]]) -> list[tuple[str, str, str]]:
     claim = "bring_ball: option-critic learns fastest, SAC and the chain alike"
     if need("bring_ball", *agents):
         t = {a: table["bring_ball"][a]["steps_to_80"] for a in agents}
+        ran = {a: table["bring_ball"][a]["env_steps"] for a in agents}
         evidence = f"env steps to 80 %: {_fmt_steps(t)}"
-        if None in t.values():
-            verdict = "undetermined"  # an agent short of 80 % has no time to compare
+        # An agent short of 80 % got there after its run's env steps, if at all: [ran, inf).
+        low = {a: ran[a] if t[a] is None else t[a] for a in agents}
+        high = {a: float("inf") if t[a] is None else t[a] for a in agents}
+        chain, oc, sac = agents
+        # Option-critic first by more than the factor that counts as alike, surely or possibly;
+        # the chain and SAC alike within it surely, or surely not.
+        first_surely = ALIKE * high[oc] < min(low[chain], low[sac])
+        first_possibly = ALIKE * low[oc] < min(high[chain], high[sac])
+        together = max(high[chain], high[sac]) <= ALIKE * min(low[chain], low[sac])
+        apart = max(low[chain], low[sac]) > ALIKE * min(high[chain], high[sac])
+        if first_surely and together:
+            verdict = "reproduced"
+        elif not first_possibly or apart:
+            verdict = "not reproduced"
+        else:  # a run too short to tell
+            verdict = "undetermined"
             evidence += f"; not every agent reached {THRESHOLD * 100:.0f} % of the bound"
-        else:
-            chain, oc, sac = (t[a] for a in agents)
-            alike = max(chain, sac) <= ALIKE * min(chain, sac)
-            verdict = _verdict(oc < min(chain, sac) and alike)
         out.append((claim, verdict, evidence))
     else:
         out.append((claim, "not run", "needs all three agents on bring_ball"))

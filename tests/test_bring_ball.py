@@ -117,8 +117,10 @@ def test_unknown_physics_and_settings_are_rejected():
 
 
 def test_a_variant_is_a_physics_name_everywhere():
-    """`fidelity+dt2.5` (a VARIANTS name) is fidelity with fast's timestep, for any command: the
-    env factory takes it, its model has 4 substeps, and its evaluation files name it safely."""
+    """`fidelity+dt2.5` (a VARIANTS name) is fidelity with fast's timestep, resolved by name
+    (as the envs' constructors and loaders resolve theirs): its model has 4 substeps, and its
+    evaluation files name it safely. The door's variants resolve the same way."""
+    from envs.door import model as door_model
     from experiments.common import physics_suffix
 
     cfg = model.physics_config("fidelity+dt2.5")
@@ -127,6 +129,9 @@ def test_a_variant_is_a_physics_name_everywhere():
     with pytest.raises(ValueError, match=r"or a variant: \[.*'fidelity\+dt2\.5'"):
         model.physics_config("fidelity+dt3")
     assert physics_suffix("fast+it10/10") == "_fast+it10-10"
+    door = door_model.physics_config("fast+it10/10")
+    assert (door.iterations, door.ls_iterations) == (10, 10)
+    assert door == dataclasses.replace(door_model.PHYSICS["fast"], iterations=10, ls_iterations=10)
 
 
 def test_model_is_dm_controls_bring_ball_with_a_mocap_target():

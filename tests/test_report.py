@@ -270,7 +270,8 @@ def test_plot_refuses_runs_of_several_envs(monkeypatch, tmp_path):
 
 
 def test_bring_balls_sample_efficiency_claim():
-    """Section 4.1.5: option-critic first to its peak, SAC and the chain alike (within 1.25x)."""
+    """Section 4.1.5: option-critic first to 80 % by more than 1.25x, SAC and the chain alike
+    (within 1.25x); an agent short of 80 % counts as getting there after its run, if at all."""
     claim = "bring_ball: option-critic learns fastest, SAC and the chain alike"
 
     def verdict(chain_at, oc_at, sac_at):
@@ -287,5 +288,8 @@ def test_bring_balls_sample_efficiency_claim():
     assert verdict(9, 4, 8)[0] == "reproduced"  # 10,000 and 9,000 env steps: alike
     assert verdict(11, 4, 6)[0] == "not reproduced"  # 12,000 against 7,000: not alike
     assert verdict(9, 8, 7)[0] == "not reproduced"  # SAC first
-    v, evidence = verdict(12, 4, 6)  # the chain never got there
+    assert verdict(9, 7, 8)[0] == "not reproduced"  # 8,000 against 9,000: not by 1.25x
+    assert verdict(9, 12, 8)[0] == "not reproduced"  # option-critic never, past both
+    assert verdict(12, 4, 6)[0] == "not reproduced"  # the chain ran 12,000 > 1.25 x 7,000
+    v, evidence = verdict(12, 4, 10)  # the chain never got there, in a run too short to tell
     assert v == "undetermined" and "chain never" in evidence

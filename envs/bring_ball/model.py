@@ -182,7 +182,7 @@ VARIANTS: dict[str, dict] = {
     "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
     "fidelity+dm-lstol": {"ls_tolerance": 0.01},  # `fidelity` before 2026-12-21 (night)
     # One of `fast`'s departures each, to tell which one a policy trained under `fast` needs
-    # (`experiments.evaluate RUN --physics VARIANT` after `register`; docs/bring_ball.md).
+    # (`experiments.evaluate RUN --physics VARIANT`; docs/bring_ball.md).
     "fidelity+pyramidal": {"cone": "pyramidal"},
     "fidelity+dt2.5": {"timestep": 0.0025},
     "fidelity+dt2": {"timestep": 0.002},
@@ -201,7 +201,7 @@ def physics_config(name: str) -> PhysicsConfig:
         bases = sorted(k for k in PHYSICS if "+" not in k)
         raise ValueError(
             f"unknown physics {name!r}; valid choices: {bases}, or a variant: "
-            f"{sorted(set(VARIANTS) - set(bases))}"
+            f"{sorted((set(VARIANTS) | set(PHYSICS)) - set(bases))}"
         )
     return PHYSICS[name]
 

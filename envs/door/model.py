@@ -128,8 +128,8 @@ def physics_config(physics: str) -> DoorPhysics:
     if physics not in PHYSICS:
         bases = sorted(k for k in PHYSICS if "+" not in k)
         raise ValueError(
-            f"unknown physics {physics!r}; valid: {bases}, or a variant: "
-            f"{sorted(set(VARIANTS) - set(bases))}"
+            f"unknown physics {physics!r}; valid choices: {bases}, or a variant: "
+            f"{sorted((set(VARIANTS) | set(PHYSICS)) - set(bases))}"
         )
     return PHYSICS[physics]
 
