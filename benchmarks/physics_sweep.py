@@ -63,9 +63,7 @@ from envs.bring_ball.fidelity import grasp_table
 from envs.door import model as door_model
 from envs.door.scripted import opener_table
 
-BRING_BALL_VARIANTS = bring_ball_model.VARIANTS
-DOOR_VARIANTS = door_model.VARIANTS
-VARIANTS = {"bring_ball": BRING_BALL_VARIANTS, "door": DOOR_VARIANTS}
+VARIANTS = {"bring_ball": bring_ball_model.VARIANTS, "door": door_model.VARIANTS}
 
 
 def register(env: str, name: str) -> str:

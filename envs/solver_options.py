@@ -6,11 +6,15 @@ default precision in TF32 (10-bit mantissa inputs), MJX's solver and the door's 
 included. `None` keeps JAX's default (the throughput configs); "highest" asks for float32 on
 every backend, so that a config meant to match the reference simulator (bring_ball `fidelity`,
 the door's `thesis` and `robosuite`) computes on a GPU what the CPU fidelity tests measured.
+
+`named_config` picks an env's physics config by name, variants ("<base>+<change>") included.
 """
 
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import mujoco
@@ -62,3 +66,18 @@ def set_options(
             raise ValueError(f"unknown cone {cone!r}; valid: {CONES}")
         m.opt.cone = getattr(mujoco.mjtCone, f"mjCONE_{cone.upper()}")
     return m
+
+
+def named_config(name: str, configs: dict, variants: dict[str, dict], derive: Callable) -> Any:
+    """`configs[name]`. A `variants` name ("<base>+<change>") is derived from its base config on
+    first use, `derive(base, name, changes)`, and added to `configs`, so that every command
+    takes it by name. `ValueError` naming the valid ones otherwise."""
+    if name not in configs and name in variants:
+        configs[name] = derive(configs[name.split("+", 1)[0]], name, variants[name])
+    if name not in configs:
+        bases = sorted(k for k in configs if "+" not in k)
+        raise ValueError(
+            f"unknown physics {name!r}; valid choices: {bases}, or a variant: "
+            f"{sorted((set(variants) | set(configs)) - set(bases))}"
+        )
+    return configs[name]

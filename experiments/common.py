@@ -513,54 +513,7 @@ def main(env_name: str, defaults: Args | None = None) -> str:
     )
 
     try:  # a Ctrl-C now (a time limit's SIGINT) costs the evaluation, not the run
-        # Every process evaluates the same networks on its own first device (so that all finish
-        # together: JAX's shutdown waits for every process); process 0 writes the files.
-        params, target_critic = _host_networks(ts)
-        key = jax.random.PRNGKey(cfg.seed + 1)
-        # With --video it records seed 0's first episode: the video shows that one (no second run).
-        summary, traj = evaluate_run(
-            learner, params, target_critic, cfg.eval_episodes, key, args.video
-        )
-        if primary:
-            save_evaluation(run_dir, summary, traj, learner.spec.names)
-            print("evaluation:", json.dumps(brief_summary(summary)))
-        if args.check_physics is not None and args.check_physics != args.physics:
-            env_cfg = json.loads(config_json)["Run"].get("env_overrides", {})
-            other_env = envs.make_simulated(env_name, args.check_physics, args.models, **env_cfg)
-            other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
-            # The same networks in the other physics' env.
-            checked, checked_traj = evaluate_run(
-                other, params, target_critic, cfg.eval_episodes, key
-            )
-            checked["eval/physics"] = args.check_physics
-            if primary:
-                suffix = physics_suffix(args.check_physics)
-                save_evaluation(run_dir, checked, checked_traj, learner.spec.names, suffix)
-                print(
-                    f"evaluation under {args.check_physics!r} physics:",
-                    json.dumps(brief_summary(checked)),
-                )
-        if args.plot and primary:
-            from experiments.plot import main as plot_main
-
-            try:  # the run itself is saved: a failed plot says why and goes on
-                plot_main([run_dir])
-            except (Exception, SystemExit) as e:
-                print(
-                    f"warning: no figures ({type(e).__name__}: {e}); python -m experiments.plot RUN"
-                )
-        if args.video and primary:
-            from experiments.evaluate import write_video
-
-            try:  # the run itself is saved: a failed render says why and goes on
-                path = write_video(run_dir, env_name, learner, traj)
-                print(f"video: {path}")
-            except Exception as e:
-                print(f"warning: no video ({type(e).__name__}: {e}); set MUJOCO_GL=egl or osmesa")
-        if (
-            args.plot or args.video
-        ):  # the others wait for process 0's figures, not in JAX's shutdown
-            _agreed(0)
+        _evaluate_trained(env_name, args, learner, config_json, run_dir, ts, primary)
     except KeyboardInterrupt:
         if primary:
             models = f" --models {args.models}" if args.models else ""
@@ -570,6 +523,52 @@ def main(env_name: str, defaults: Args | None = None) -> str:
             )
         raise SystemExit(130) from None
     return run_dir
+
+
+def _evaluate_trained(env_name, args, learner, config_json, run_dir, ts, primary) -> None:
+    """After training: the evaluation (and under `--check-physics` another), the figures and
+    the video of the trained networks."""
+    cfg = learner.train_cfg
+    # Every process evaluates the same networks on its own first device (so that all finish
+    # together: JAX's shutdown waits for every process); process 0 writes the files.
+    params, target_critic = _host_networks(ts)
+    key = jax.random.PRNGKey(cfg.seed + 1)
+    # With --video it records seed 0's first episode: the video shows that one (no second run).
+    summary, traj = evaluate_run(learner, params, target_critic, cfg.eval_episodes, key, args.video)
+    if primary:
+        save_evaluation(run_dir, summary, traj, learner.spec.names)
+        print("evaluation:", json.dumps(brief_summary(summary)))
+    if args.check_physics is not None and args.check_physics != args.physics:
+        env_cfg = json.loads(config_json)["Run"].get("env_overrides", {})
+        other_env = envs.make_simulated(env_name, args.check_physics, args.models, **env_cfg)
+        other = Learner(other_env, learner.agent, cfg, num_shards=learner.num_shards)
+        # The same networks in the other physics' env.
+        checked, checked_traj = evaluate_run(other, params, target_critic, cfg.eval_episodes, key)
+        checked["eval/physics"] = args.check_physics
+        if primary:
+            suffix = physics_suffix(args.check_physics)
+            save_evaluation(run_dir, checked, checked_traj, learner.spec.names, suffix)
+            print(
+                f"evaluation under {args.check_physics!r} physics:",
+                json.dumps(brief_summary(checked)),
+            )
+    if args.plot and primary:
+        from experiments.plot import main as plot_main
+
+        try:  # the run itself is saved: a failed plot says why and goes on
+            plot_main([run_dir])
+        except (Exception, SystemExit) as e:
+            print(f"warning: no figures ({type(e).__name__}: {e}); python -m experiments.plot RUN")
+    if args.video and primary:
+        from experiments.evaluate import write_video
+
+        try:  # the run itself is saved: a failed render says why and goes on
+            path = write_video(run_dir, env_name, learner, traj)
+            print(f"video: {path}")
+        except Exception as e:
+            print(f"warning: no video ({type(e).__name__}: {e}); set MUJOCO_GL=egl or osmesa")
+    if args.plot or args.video:  # the others wait for process 0's figures, not in JAX's shutdown
+        _agreed(0)
 
 
 class StopRequest:

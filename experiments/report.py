@@ -111,7 +111,6 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 e["eval/max_task_potential"] for e in evals if e and "eval/max_task_potential" in e
             ]
             final_return = float(np.nanmean(last_finite_mean(returns[agent][1], last)))
-            late = late_fifths(mean)
             out.setdefault(env, {})[agent] = {
                 "seeds": vals.shape[0],
                 "env_steps": int(steps[-1]),
@@ -125,7 +124,7 @@ def _summarize(runs: list[dict], last: int) -> dict[str, dict[str, dict]]:
                 # The partition score's definitions among the runs (seqsoac_jax.evaluation).
                 "partition_versions": versions,
                 "final_return": final_return,
-                "late_fifths": late,
+                "late_fifths": late_fifths(mean),
                 "bound": bound,
             }
     return out

@@ -63,7 +63,7 @@ import mujoco
 import numpy as np
 
 from envs.mjx_linesearch import check_mode as check_linesearch
-from envs.solver_options import CONES, check_matmul_precision, set_options
+from envs.solver_options import CONES, check_matmul_precision, named_config, set_options
 
 CONTROL_TIMESTEP = 0.01  # seconds, dm_control's _CONTROL_TIMESTEP
 XML_NAME = "manipulator_bring_ball.xml"
@@ -192,18 +192,13 @@ VARIANTS: dict[str, dict] = {
 
 
 def physics_config(name: str) -> PhysicsConfig:
-    """The named physics config, or a VARIANTS one (registered now); `ValueError` naming the
-    valid ones otherwise."""
-    if name not in PHYSICS and name in VARIANTS:
-        base = name.split("+", 1)[0]
-        register_physics(dataclasses.replace(PHYSICS[base], name=name, **VARIANTS[name]))
-    if name not in PHYSICS:
-        bases = sorted(k for k in PHYSICS if "+" not in k)
-        raise ValueError(
-            f"unknown physics {name!r}; valid choices: {bases}, or a variant: "
-            f"{sorted((set(VARIANTS) | set(PHYSICS)) - set(bases))}"
-        )
-    return PHYSICS[name]
+    """The named physics config, or a VARIANTS one; `ValueError` naming the valid ones."""
+    return named_config(
+        name,
+        PHYSICS,
+        VARIANTS,
+        lambda base, n, changes: dataclasses.replace(base, name=n, **changes),
+    )
 
 
 def _dm_control_suite_dir() -> pathlib.Path:

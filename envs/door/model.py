@@ -43,7 +43,7 @@ import mujoco
 import numpy as np
 
 from envs.mjx_linesearch import check_mode as check_linesearch
-from envs.solver_options import check_matmul_precision, set_options
+from envs.solver_options import check_matmul_precision, named_config, set_options
 
 ROBOT, GRIPPER, DOOR = "robot0_", "robot0_gripper0_", "door_"
 
@@ -121,17 +121,10 @@ VARIANTS: dict[str, dict] = {
 
 
 def physics_config(physics: str) -> DoorPhysics:
-    """The named physics config, or a VARIANTS one (registered now); `ValueError` otherwise."""
-    if physics not in PHYSICS and physics in VARIANTS:
-        base = physics.split("+", 1)[0]
-        register_physics(physics, dataclasses.replace(PHYSICS[base], **VARIANTS[physics]))
-    if physics not in PHYSICS:
-        bases = sorted(k for k in PHYSICS if "+" not in k)
-        raise ValueError(
-            f"unknown physics {physics!r}; valid choices: {bases}, or a variant: "
-            f"{sorted((set(VARIANTS) | set(PHYSICS)) - set(bases))}"
-        )
-    return PHYSICS[physics]
+    """The named physics config, or a VARIANTS one; `ValueError` naming the valid ones."""
+    return named_config(
+        physics, PHYSICS, VARIANTS, lambda base, _, changes: dataclasses.replace(base, **changes)
+    )
 
 
 def robosuite_assets() -> str:
