@@ -178,6 +178,8 @@ VARIANTS: dict[str, dict] = {
     "fidelity+cap12": {"max_contact_points": 12},
     # `fast`'s cap: exact while no more than 8 touch, which scripted grasps reach (no headroom).
     "fidelity+cap8": {"max_contact_points": 8},
+    # Between the two: two slots of headroom above what scripted grasps reach.
+    "fidelity+cap10": {"max_contact_points": 10},
     "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
     "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
     "fidelity+dm-lstol": {"ls_tolerance": 0.01},  # `fidelity` before 2026-12-21 (night)
