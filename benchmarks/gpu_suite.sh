@@ -121,12 +121,13 @@ fidelity)
   # line-search tolerance (`+dm-lstol`) and `fast`'s 8 contacts (exact while no more than 8
   # touch, which scripted grasps reach). On one H200 (2026-12-21): 84,781, 76,712 and 129,650
   # env steps/s at 16384 envs. Then `fidelity` with its loops kept on the GPU
-  # (seqsoac_jax.device_loops, a process of its own: XLA reads the flag at start): 103,184;
-  # and, as well, with 10 contacts (two above what scripted grasps reach).
+  # (seqsoac_jax.device_loops, a process of its own: XLA reads the flag at start): 103,184.
+  # On one H100 80GB (2026-12-24), with the loops: 88,547 with those 12 contacts and 120,385
+  # with 10 (`fidelity` since; two above what scripted grasps reach).
   run fidelity_knobs 330 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 20 --variants fidelity fidelity+dm-lstol fidelity+cap8
   run fidelity_loops 240 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
-    --num-envs 16384 --steps 20 --variants fidelity fidelity+cap10 --device-loops
+    --num-envs 16384 --steps 20 --variants fidelity+cap12 fidelity --device-loops
   ;;
 timestep)
   # bring_ball's `fast` with 5 substeps of 2 ms against its 4 of 2.5 ms, side by side in one

@@ -12,8 +12,8 @@ ratios between them are like for like. The variants:
   contact) but only scalar constraints.
 - `capK` / `uncapped` (`max_contact_points`; bring_ball's `fast` keeps 8, 16 until 2026-12-17,
   so its earlier rows named `fast` kept 16 and `fast+cap8` is the `fast` of now; `fidelity`
-  keeps 12, 24 until 2026-12-21, so its earlier rows kept 24 and `fidelity+cap12` is the
-  `fidelity` of now): MJX tests
+  keeps 10, 12 from 2026-12-21 to 12-24 and 24 before, so its earlier rows kept 12 or 24 and
+  `fidelity+cap10` is the `fidelity` of now): MJX tests
   every pair but passes only the K nearest contacts to the solver. Exact while at most K
   contacts are within margin at once (`--variants fast+uncapped --steps 0 --grasp N` counts
   them without a cap).

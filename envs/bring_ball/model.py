@@ -128,7 +128,7 @@ FLOAT32_LS_TOLERANCE = 100.0
 PHYSICS: dict[str, PhysicsConfig] = {
     "fidelity": PhysicsConfig(
         "fidelity",
-        max_contact_points=12,
+        max_contact_points=10,
         linesearch="while",
         matmul_precision="highest",
         ls_tolerance=FLOAT32_LS_TOLERANCE,
@@ -173,13 +173,12 @@ VARIANTS: dict[str, dict] = {
     "fast+arm-walls": {"prune_by_reach": False},  # `fast` before 2026-12-15 (afternoon)
     "fidelity": {},
     "fidelity+cap24": {"max_contact_points": 24},  # `fidelity` before 2026-12-21 (evening)
-    # `fidelity` since then (the name stays for old rows): the same physics while no more than
-    # 12 touch at once (scripted grasps: 8 at most).
-    "fidelity+cap12": {"max_contact_points": 12},
+    "fidelity+cap12": {"max_contact_points": 12},  # `fidelity` from then to 2026-12-24
+    # `fidelity` since 2026-12-24 (the name stays for its rows): the same physics while no more
+    # than 10 touch at once, two above the 8 that scripted grasps and random actions reach.
+    "fidelity+cap10": {"max_contact_points": 10},
     # `fast`'s cap: exact while no more than 8 touch, which scripted grasps reach (no headroom).
     "fidelity+cap8": {"max_contact_points": 8},
-    # Between the two: two slots of headroom above what scripted grasps reach.
-    "fidelity+cap10": {"max_contact_points": 10},
     "fidelity+scan-ls": {"linesearch": "scan"},  # `fidelity` before 2026-12-15 (afternoon)
     "fidelity+tf32": {"matmul_precision": None},  # `fidelity` before 2026-12-16 (evening)
     "fidelity+dm-lstol": {"ls_tolerance": 0.01},  # `fidelity` before 2026-12-21 (night)
