@@ -19,7 +19,9 @@
 #   ONLY="train door" bash benchmarks/gpu_suite.sh goals LOGDIR  # some commands of a group
 #
 # Needs the exported models in exported_models/ (python -m envs.bring_ball.model --export
-# exported_models/bring_ball; the same for envs.door.model). Each command has its own time
+# exported_models/bring_ball; the same for envs.door.model), and every package of pyproject.toml
+# but dm-control and robosuite: the experiment commands (`reproduce`, `long`) import tyro and
+# mediapy as well as mujoco, mujoco-mjx and brax. Each command has its own time
 # limit, so one that runs long costs only its own figures; every figure is appended to
 # $SEQSOAC_RESULTS (default benchmarks/results.jsonl) as it is measured, and each command's
 # output goes to LOGDIR/<name>.log.
