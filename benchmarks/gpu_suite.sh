@@ -117,15 +117,15 @@ probes)
     --models "$M" --num-envs 4096 --batch-size 4096 --agents options-chain
   ;;
 fidelity)
-  # What holds bring_ball's `fidelity` (dm_control's solver options; envs/bring_ball/model.py
-  # says which differ) back from its goal, side by side in one process: `fidelity` (10 contacts
-  # to the solver since 2026-12-24, 12 before; the line search stopping at a slope float32
+  # What bring_ball's `fidelity` (dm_control's solver options; envs/bring_ball/model.py says which
+  # differ) costs and what it gains by each knob, side by side in one process: `fidelity` (10
+  # contacts to the solver since 2026-12-24, 12 before; the line search stopping at a slope float32
   # resolves) against dm_control's line-search tolerance (`+dm-lstol`) and `fast`'s 8 contacts
   # (exact while no more than 8 touch, which scripted grasps reach). On one H200 (2026-12-21,
-  # `fidelity` with 12): 84,781, 76,712 and 129,650 env steps/s at 16384 envs. Then `fidelity` with its loops kept on the GPU
-  # (seqsoac_jax.device_loops, a process of its own: XLA reads the flag at start): 103,184.
-  # On one H100 80GB (2026-12-24), with the loops: 88,547 with those 12 contacts and 120,385
-  # with 10 (`fidelity` since; two above what scripted grasps reach).
+  # `fidelity` with 12): 84,781, 76,712 and 129,650 env steps/s at 16384 envs. Then `fidelity` with
+  # its loops kept on the GPU (seqsoac_jax.device_loops, a process of its own: XLA reads the flag at
+  # start): 103,184. On one H100 80GB (2026-12-24), with the loops: 88,547 with those 12 contacts
+  # and 120,385 with 10 (`fidelity` since; two above what scripted grasps reach).
   run fidelity_knobs 330 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 20 --variants fidelity fidelity+dm-lstol fidelity+cap8
   run fidelity_loops 240 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \

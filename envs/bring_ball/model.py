@@ -15,11 +15,13 @@ Two physics configs (`PHYSICS`), picked by name:
 - `fidelity`: dm_control's own options (Newton, elliptic cones, 100 iterations, 50
   line-search iterations, timestep 0.001 s, i.e. 10 substeps per 0.01 s control step) but for
   the line search's tolerance (below), every
-  contact pair of the XML. MJX passes the solver only the 12 nearest of the 173 candidate
-  contacts (`max_contact_points`, see `fast`): the same physics while no more than 12 touch at
-  once (scripted grasps reach 8, random actions 7 in 16 reset states, and 12 slots give the
-  same grasps as 24; the MJX-vs-CPU-MuJoCo test checks it). 24 until 2026-12-21: 12 ran 1.34x
-  the env steps/s at 16384 envs on one NVIDIA H200, side by side.
+  contact pair of the XML. MJX passes the solver only the 10 nearest of the 173 candidate
+  contacts (`max_contact_points`, see `fast`): the same physics while no more than 10 touch at
+  once (scripted grasps reach 8, random actions 7 in 16 reset states, and 10 slots give the
+  same grasps as 12 and 24; the MJX-vs-CPU-MuJoCo test checks it). 24 until 2026-12-21, 12
+  until 2026-12-24: 12 ran 1.34x 24's env steps/s at 16384 envs on one NVIDIA H200, and 10
+  1.36x 12's on one NVIDIA H100 80GB (120,385 against 88,547, with `--device-loops`), side by
+  side.
   MJX's line search stops when the batch has converged instead of running all 50 iterations
   (`linesearch="while"`, envs/mjx_linesearch.py: the same values, about 2x on the CPU), and
   at a slope float32 can resolve (`ls_tolerance` 100 instead of 0.01, FLOAT32_LS_TOLERANCE):
@@ -175,7 +177,7 @@ VARIANTS: dict[str, dict] = {
     "fidelity+cap24": {"max_contact_points": 24},  # `fidelity` before 2026-12-21 (evening)
     "fidelity+cap12": {"max_contact_points": 12},  # `fidelity` from then to 2026-12-24
     # `fidelity` since 2026-12-24 (the name stays for its rows): the same physics while no more
-    # than 10 touch at once, two above the 8 that scripted grasps and random actions reach.
+    # than 10 touch at once, two above the 8 that scripted grasps reach (random actions: 7).
     "fidelity+cap10": {"max_contact_points": 10},
     # `fast`'s cap: exact while no more than 8 touch, which scripted grasps reach (no headroom).
     "fidelity+cap8": {"max_contact_points": 8},
