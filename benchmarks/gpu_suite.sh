@@ -31,8 +31,10 @@ logs=${2:?log folder}
 mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
 M=$SEQSOAC_MODELS
-# Each agent's run of the Chapter 4 comparison (`reproduce`, `long`): 3 seeds of 1024 envs.
-CHAPTER4_RUN="--seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000"
+# Each agent's run of the Chapter 4 comparison (`reproduce`, `long`): 3 seeds of 1024 envs,
+# under `fast` physics (bring_ball trains under `fidelity` by default, about 8.5x slower to
+# train; each run's networks are checked under it instead: `fidelity`, the door's `thesis`).
+CHAPTER4_RUN="--seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000 --physics fast"
 
 run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not name it)
   # With STOP_SIGNAL (e.g. INT: a training command's Ctrl-C, which checkpoints and stops) the

@@ -171,7 +171,9 @@ def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 mean, std = np.nanmean(vals, 0), np.nanstd(vals, 0)
-            ax.plot(steps, mean, label=agent)
+            # A curve of one logged episode is a point, which a line alone does not draw.
+            alone = np.isfinite(mean).sum() < 2
+            ax.plot(steps, mean, label=agent, marker="o" if alone else None)
             ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
             for s, m, d in zip(steps, mean, std, strict=True):
                 w.writerow([agent, int(s), f"{m:.6g}", f"{d:.6g}", vals.shape[0]])

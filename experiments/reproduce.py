@@ -9,9 +9,12 @@ compiles overlap and their kernels interleave). Every run stops at `--total-step
 `--time-limit` seconds of training, checkpointed (resume any of them with `--resume`). Each run
 ends with its evaluation under the training physics and once more under the env's reference
 physics (`--check-physics`: dm_control's `fidelity` for bring_ball, `thesis` for the door),
-which tells whether what the fast physics trained still holds. Then `experiments.plot` draws
-Figs. 4.2-4.4 (4.7-4.9 for the door) and `experiments.report` writes the table, the claims'
-verdicts and the physics check.
+which tells whether what the fast physics trained still holds. The runs train under the env's
+default physics (bring_ball: `fidelity`; the door: `fast`) unless `--physics` says otherwise:
+`--physics fast` trains bring_ball about 8.5x faster on a GPU, and the check then says per run
+whether its behaviour holds under `fidelity` (benchmarks/gpu_suite.sh runs it so). Then
+`experiments.plot` draws Figs. 4.2-4.4 (4.7-4.9 for the door) and `experiments.report` writes
+the table, the claims' verdicts and the physics check.
 """
 
 from __future__ import annotations
