@@ -203,6 +203,33 @@ class Env(abc.ABC):
                 raise ValueError(f"bonus_option {self.bonus_option} is not an option index")
 
 
+def contact_cap(mj_model) -> int | None:
+    """MJX's contact cap of a compiled model (its `max_contact_points` numeric: the solver gets
+    only the nearest this many contacts), or None where it has none."""
+    for i in range(mj_model.nnumeric):
+        if mj_model.numeric(i).name == "max_contact_points":
+            return int(mj_model.numeric_data[mj_model.numeric_adr[i]])
+    return None
+
+
+def contacts_within_margin(d: Any) -> jax.Array:
+    """How many of the contacts MJX passed to the solver of `d`'s last physics step are within
+    their margin. Under a cap of K this is at most K, and K means that more may have been
+    within margin and dropped: the cap is exact only below it."""
+    c = d._impl.contact
+    return jnp.sum(c.dist < c.includemargin)
+
+
+def at_cap_metric(peak: jax.Array, cap: int | None) -> dict[str, jax.Array]:
+    """`contacts_at_cap` (1.0 or 0.0) for a step whose physics steps saw at most `peak` contacts
+    within margin at once, for a config with a contact cap; nothing for one without. The
+    learner logs its share of env steps (`physics/contacts_at_cap`): how often the cap may have
+    changed the physics."""
+    if cap is None:
+        return {}
+    return {"contacts_at_cap": (peak >= cap).astype(jnp.float32)}
+
+
 def transition_fields(task: SequentialTask, values: jax.Array, values_next: jax.Array):
     """(reward, subtask_rewards, metrics) of one transition from its stage values (Defs. 5, 6)."""
     phi, phi_next = task.potential_from_values(values), task.potential_from_values(values_next)

@@ -781,6 +781,11 @@ def evaluate_run(
             traj["next_stage_values"],
         )
     max_pot = traj["max_potential"].mean(1)
+    # The share of evaluation steps at the physics' contact cap (envs.base.at_cap_metric), for
+    # envs that have one: where the capped physics may differ from the uncapped model's.
+    at_cap = {}
+    if "contacts_at_cap" in traj:
+        at_cap = {"eval/contacts_at_cap": float(np.mean(traj["contacts_at_cap"]))}
     return {
         "eval/max_task_potential": float(max_pot.mean()),
         "eval/max_task_potential_std": float(max_pot.std()),
@@ -793,4 +798,5 @@ def evaluate_run(
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
         "eval/switching": switch,
         "eval/undone": lost,
+        **at_cap,
     }, traj

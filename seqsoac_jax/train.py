@@ -43,6 +43,7 @@ ROLLOUT_STATS = (
     "reward_sum",
     "sim_diverged",
     "task_diverged",
+    "cap_steps",  # only for envs with a contact cap (their `contacts_at_cap` metric)
 )
 
 
@@ -370,6 +371,8 @@ class Learner:
                 finite_step & finite_next & ~(jnp.isfinite(sv2).all(-1) & jnp.isfinite(reward))
             ).sum(),
         }
+        if "contacts_at_cap" in nxt.metrics:  # steps whose solver had as many contacts as it keeps
+            stats["cap_steps"] = nxt.metrics["contacts_at_cap"].sum()
         ts = ts.replace(
             env_state=nxt,
             option=new_option,
@@ -668,7 +671,7 @@ class Learner:
     def _chunk_metrics(self, ts: TrainState, sums: dict):
         """A chunk's summed rollout and update statistics -> (state, namespaced metrics)."""
         if self.axis:  # rollout statistics add up over shards; losses are already shard means
-            sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS}, self.axis))
+            sums.update(jax.lax.psum({k: sums[k] for k in ROLLOUT_STATS if k in sums}, self.axis))
         metrics = summarize(sums, self.spec.names)
         # The running episodes' max Φ_task so far, mean over envs: a 500-step episode spans many
         # chunks, so this is the one potential figure a chunk has before any episode ends.
@@ -791,6 +794,8 @@ class Learner:
                 "option_values": values2,
                 "next_stage_values": sv2,
             }
+            if "contacts_at_cap" in nxt.metrics:  # envs with a contact cap (envs.base)
+                out["contacts_at_cap"] = nxt.metrics["contacts_at_cap"]
             return new_option, out
 
         option = over(start)(params, target_critic, state, k_val, k_first)
@@ -901,6 +906,11 @@ def summarize(sums: dict, names: tuple[str, ...]) -> dict:
         for k in UPDATE_METRICS:
             out[f"loss/{name}/{k}"] = sums[k][i] / upd[i]
     out["train/updates"] = sums["updated"].sum()
+    if "cap_steps" in sums:
+        # The share of env steps whose physics steps had, at some point, as many contacts within
+        # margin as the config's cap passes to the solver (`max_contact_points`): where it may
+        # have dropped one, and the physics differs from the uncapped model's.
+        out["physics/contacts_at_cap"] = sums["cap_steps"] / jnp.maximum(steps.sum(), 1.0)
     return out
 
 

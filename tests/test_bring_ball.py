@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import envs
-from envs.base import layout_mask
+from envs.base import contact_cap, layout_mask
 from envs.bring_ball import BringBall, model, options, task
 from envs.bring_ball.contact_check import ContactPairs, min_distance
 from envs.bring_ball.fidelity import cpu_rollout, deviation
@@ -33,7 +33,8 @@ SCRIPTED = np.array([False, False, True, True])
 # controller's own (gravity held, gripper closing).
 GRASP_OPTION = jnp.array([False, False, False, True])
 INFO_KEYS = {"rng", "stage_values", "subtask_rewards", "count_cell"}
-METRIC_KEYS = {"task_potential", "reach", "grasp", "place"}
+# Both configs cap the contacts passed to the solver, so both flag the steps at the cap.
+METRIC_KEYS = {"task_potential", "reach", "grasp", "place", "contacts_at_cap"}
 DATA_FIELDS = ("qpos", "qvel", "mocap_pos", "mocap_quat")
 
 
@@ -75,7 +76,7 @@ def _make_rollout(env, batched, steps):
             out.update(
                 action=a, obs=s.obs, reward=s.reward, done=s.done, phi=s.metrics["task_potential"],
                 subtask_rewards=s.info["subtask_rewards"], stage_values=s.info["stage_values"],
-                count_cell=s.info["count_cell"],
+                count_cell=s.info["count_cell"], at_cap=s.metrics["contacts_at_cap"],
             )  # fmt: skip
             c = s.data._impl.contact  # the contacts the solver saw (fast: the nearest 8)
             out["contact_within"] = jnp.sum(c.dist < c.includemargin, -1)
@@ -423,19 +424,15 @@ def test_a_seed_vmap_of_the_batched_env_is_one_flat_batch(fast, resets):
     np.testing.assert_allclose(by_seed.obs.reshape(4, -1), one_batch.obs, atol=1e-5)
 
 
-def test_contact_cap_never_drops_a_touching_contact(fast, roll_start, rollout):
-    """`fast` passes only the nearest 8 contacts to the solver: exact while no more than 8 are
-    within margin at once. CPU MuJoCo, which has no cap, replays every control step of the
-    rollout from its recorded start and counts them at each of its physics steps; the scripted
-    grasps bring 8 within margin at once, so a cap of 7 fails here."""
-    m = fast.mj_model
-    assert m.nnumeric == 1 and m.numeric(0).name == "max_contact_points"
-    cap, n_sub = int(m.numeric_data[0]), model.n_substeps(m)
-    _, traj = rollout
-    start = {f: np.asarray(getattr(roll_start.data, f)) for f in DATA_FIELDS}
+def _replayed_contacts(m, start, traj):
+    """CPU MuJoCo, which has no cap, replays every control step of a rollout from its recorded
+    start and counts the contacts within margin at each of its physics steps: [T, E] arrays of
+    the most in the step and of those at its last physics step (the contacts MJX recorded)."""
+    n_sub = model.n_substeps(m)
+    start = {f: np.asarray(getattr(start.data, f)) for f in DATA_FIELDS}
     d = mujoco.MjData(m)
-    peak = np.zeros(traj["qpos"].shape[:2], int)  # [T, E]: the most within margin in the step
-    last = np.zeros_like(peak)  # at the step's last physics step: the contacts MJX recorded
+    peak = np.zeros(traj["qpos"].shape[:2], int)
+    last = np.zeros_like(peak)
     for i, t in np.ndindex(*peak.shape[::-1]):  # env by env: the warm start is the env's own
         for f in DATA_FIELDS:
             getattr(d, f)[:] = traj[f][t - 1, i] if t else start[f][i]
@@ -445,12 +442,60 @@ def test_contact_cap_never_drops_a_touching_contact(fast, roll_start, rollout):
             c = d.contact[: d.ncon]
             last[t, i] = np.sum(c.dist < c.includemargin)
             peak[t, i] = max(peak[t, i], last[t, i])
+    return peak, last
+
+
+def test_contact_cap_never_drops_a_touching_contact(fast, roll_start, rollout):
+    """`fast` passes only the nearest 8 contacts to the solver: exact while no more than 8 are
+    within margin at once. CPU MuJoCo replays the rollout (`_replayed_contacts`); the scripted
+    grasps bring 8 within margin at once, so a cap of 7 fails here."""
+    m = fast.mj_model
+    assert m.nnumeric == 1 and m.numeric(0).name == "max_contact_points"
+    cap = contact_cap(m)
+    assert cap == int(m.numeric_data[0]) == 8
+    _, traj = rollout
+    peak, last = _replayed_contacts(m, roll_start, traj)
     assert peak.max() <= cap, peak.max(0)
     assert peak[:, SCRIPTED].max() == cap, peak.max(0)  # the test sees a grasp at the cap
     # MJX kept the same contacts within margin from the same states, but for a contact at the
     # margin's edge now and then (float32 against float64: 9 of 1200 in the grasp, 2026-12-17).
     diff = traj["contact_within"] - np.minimum(last, cap)
     assert np.abs(diff).max() <= 1 and (diff == 0).mean() > 0.98, np.argwhere(diff != 0)[:5]
+    # The env's `contacts_at_cap` metric flags the steps whose physics steps reached the cap at
+    # any of them (what the learner logs as physics/contacts_at_cap): every step whose last
+    # physics step MJX saw at the cap, and, but for the same edge cases, the steps CPU MuJoCo
+    # counts at the cap at some physics step.
+    at_cap = traj["at_cap"]
+    assert set(np.unique(at_cap)) <= {0.0, 1.0} and at_cap[:, SCRIPTED].max() == 1.0
+    assert np.all(at_cap[traj["contact_within"] == cap] == 1.0)
+    assert (at_cap == (peak == cap)).mean() > 0.98, np.argwhere(at_cap != (peak == cap))[:5]
+
+
+@pytest.fixture(scope="module")
+def fidelity_grasps(fidelity):
+    """The rollout's 4 envs (2 random, 2 scripted, from the same poses) under `fidelity`."""
+    start = jax.jit(BatchedEnv(fidelity, N_ROLL).reset)(jax.random.PRNGKey(0))
+    start = _scripted_start(fidelity, start)
+    run = _make_rollout(fidelity, BatchedEnv(fidelity, N_ROLL), T_ROLL)
+    _, traj = run(start, jax.random.PRNGKey(1), jnp.asarray(SCRIPTED))
+    return start, jax.tree.map(np.asarray, traj)
+
+
+def test_fidelity_contact_cap_never_drops_a_touching_contact(fidelity, fidelity_grasps):
+    """`fidelity` passes the nearest 10 contacts to its solver, which is dm_control's physics
+    only while no more than 10 are within margin at once: CPU MuJoCo's replay of a grasping
+    rollout under dm_control's options never counts more, and the env flags no step at its cap."""
+    cap = contact_cap(fidelity.mj_model)
+    assert cap == 10
+    start, traj = fidelity_grasps
+    assert traj["stage_values"][:, SCRIPTED, 1].max() == 1.0  # a scripted env grasped the ball
+    peak, last = _replayed_contacts(fidelity.mj_model, start, traj)
+    assert peak.max() <= cap, peak.max(0)
+    assert peak[:, SCRIPTED].max() >= 6, peak.max(0)  # the grasp brings many within margin
+    diff = traj["contact_within"] - last
+    assert np.abs(diff).max() <= 1 and (diff == 0).mean() > 0.98, np.argwhere(diff != 0)[:5]
+    at_cap = traj["at_cap"] == 1.0
+    assert (at_cap == (peak == cap)).mean() > 0.98, np.argwhere(at_cap != (peak == cap))[:5]
 
 
 def test_reward_identity(rollout):

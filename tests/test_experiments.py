@@ -428,9 +428,13 @@ def test_bring_ball_trains_and_checks_the_fidelity_physics(tmp_path, monkeypatch
         main("bring_ball", Args())
     monkeypatch.setattr(sys, "argv", ["experiments.bring_ball", *argv])
     run = main("bring_ball", Args())
+    rows = [json.loads(x) for x in open(os.path.join(run, "metrics.jsonl")) if x.strip()]
+    # The env's contact cap reaches the log: the share of env steps at `fast`'s 8 contacts.
+    assert rows and all(0.0 <= r["physics/contacts_at_cap"] <= 1.0 for r in rows), rows[-1]
     own = json.load(open(os.path.join(run, "eval.json")))
     fidelity = json.load(open(os.path.join(run, "eval_fidelity.json")))
     assert fidelity["eval/physics"] == "fidelity" and np.isfinite(fidelity["eval/episode_return"])
+    assert all(0.0 <= e["eval/contacts_at_cap"] <= 1.0 for e in (own, fidelity))  # both capped
     traj = {
         n: np.load(os.path.join(run, f"{n}.npz"))["task_potential"]
         for n in ("eval", "eval_fidelity")

@@ -18,7 +18,15 @@ import mujoco
 from mujoco import mjx
 
 from envs import mjx_linesearch, mjx_small_cholesky, mjx_tree_barrier
-from envs.base import Env, State, check_count_xi, replace_config
+from envs.base import (
+    Env,
+    State,
+    at_cap_metric,
+    check_count_xi,
+    contact_cap,
+    contacts_within_margin,
+    replace_config,
+)
 from envs.bring_ball import options as options_lib
 from envs.bring_ball import task as task_lib
 from envs.bring_ball.contact_check import ContactPairs
@@ -76,6 +84,7 @@ class BringBall(Env):
         full = self.mj_model if cfg.physics == "fidelity" else load_model("fidelity", cfg.model_dir)
         self._reset_pairs = ContactPairs.from_model(full)
         self.n_substeps = n_substeps(self.mj_model)
+        self.contact_cap = contact_cap(self.mj_model)
         self.ix = ModelIndex.from_model(self.mj_model)
         self._reset_cfg = ResetConfig(
             num_candidates=cfg.num_reset_candidates,
@@ -105,19 +114,27 @@ class BringBall(Env):
             )
             reward, metrics, info = self.arrive(data, {"rng": rng})
             obs = observe(self.ix, data)
+        metrics.update(at_cap_metric(jnp.int32(0), self.contact_cap))  # nothing touches at reset
         zero = jnp.zeros((), jnp.float32)
         return State(data, obs, reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
         ctrl = jnp.clip(action, -1.0, 1.0).astype(state.data.ctrl.dtype)
         data = state.data.replace(ctrl=ctrl)
-        quiet = lambda _, d: mjx.step(self._mjx_model_no_sensors, d)  # noqa: E731
+
+        def quiet(_, carry):
+            d, peak = carry
+            d = mjx.step(self._mjx_model_no_sensors, d)
+            return d, jnp.maximum(peak, contacts_within_margin(d))
+
         with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
-            data = jax.lax.fori_loop(0, self.n_substeps - 1, quiet, data)
+            data, peak = jax.lax.fori_loop(0, self.n_substeps - 1, quiet, (data, jnp.int32(0)))
             data = mjx.step(self.mjx_model, data)
+            peak = jnp.maximum(peak, contacts_within_margin(data))
             data = mjx.kinematics(self.mjx_model, data)
             reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
             obs = observe(self.ix, data)
+        metrics.update(at_cap_metric(peak, self.contact_cap))
         done = jnp.zeros((), jnp.float32)
         return state.replace(
             data=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info

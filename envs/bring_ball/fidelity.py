@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from envs.base import contacts_within_margin
 from envs.bring_ball.env import BringBall
 from envs.bring_ball.model import n_substeps
 
@@ -84,8 +85,7 @@ def scripted_rollout(
             was_open = s.info["stage_values"][:, 1] > 0.5
             s = jax.vmap(env.step)(s, a)
             is_open = s.info["stage_values"][:, 1] > 0.5
-            c = s.data._impl.contact
-            active = (c.dist < c.includemargin).sum(-1)
+            active = jax.vmap(contacts_within_margin)(s.data)
             drop = was_open & ~is_open
             return (s, opened | is_open), (s.metrics["task_potential"], active, drop)
 

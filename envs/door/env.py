@@ -23,7 +23,15 @@ import numpy as np
 from mujoco import mjx
 
 from envs import mjx_linesearch, mjx_small_cholesky, mjx_tree_barrier
-from envs.base import Env, State, check_count_xi, replace_config
+from envs.base import (
+    Env,
+    State,
+    at_cap_metric,
+    check_count_xi,
+    contact_cap,
+    contacts_within_margin,
+    replace_config,
+)
 from envs.door import options as options_lib
 from envs.door import osc
 from envs.door import task as task_lib
@@ -67,6 +75,7 @@ class Door(Env):
 
         self.mj_model = load_model(cfg.physics, cfg.model_dir, cfg.latch)
         self.mjx_model = mjx.put_model(self.mj_model, impl="jax")
+        self.contact_cap = contact_cap(self.mj_model)
         self._data0 = mjx.make_data(self.mjx_model)
         self.ix = ModelIndex.from_model(self.mj_model)
         self.geometry = GraspGeometry(self.mj_model, self.ix)
@@ -100,15 +109,18 @@ class Door(Env):
             reward, metrics, info = self.arrive(data, {"rng": rng, "posture": posture})
             obs = observe(self.ix, data)
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
+        metrics.update(at_cap_metric(jnp.int32(0), self.contact_cap))  # nothing touches at reset
         zero = jnp.zeros((), jnp.float32)
         return State(data, obs, reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        data, _ = self.physics_step(state.data, action, state.info["posture"])
+        capped = self.contact_cap is not None
+        data, peak = self.physics_step(state.data, action, state.info["posture"], capped)
         with matmul_precision(self.matmul_precision):
             reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
             obs = observe(self.ix, data)
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
+        metrics.update(at_cap_metric(peak, self.contact_cap))
         done = jnp.zeros((), jnp.float32)
         return state.replace(
             data=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info
@@ -139,8 +151,7 @@ class Door(Env):
             d, peak = carry
             d = mjx.fwd_position(m, d)
             if count_contacts:  # the contacts this substep's solve sees
-                c = d._impl.contact
-                peak = jnp.maximum(peak, jnp.sum(c.dist < c.includemargin))
+                peak = jnp.maximum(peak, contacts_within_margin(d))
             d = mjx.fwd_velocity(m, d)
             tau = osc.torques(
                 self.osc, osc.arm_state(m, d, ix), *goal, posture,
