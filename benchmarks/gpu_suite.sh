@@ -32,7 +32,7 @@ mkdir -p "$logs"
 export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
 M=$SEQSOAC_MODELS
 # Each agent's run of the Chapter 4 comparison (`reproduce`, `long`): 3 seeds of 1024 envs,
-# under `fast` physics (bring_ball trains under `fidelity` by default, about 8.5x slower to
+# under `fast` physics (bring_ball trains under `fidelity` by default, about 8x slower to
 # train; each run's networks are checked under it instead: `fidelity`, the door's `thesis`).
 CHAPTER4_RUN="--seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000 --physics fast"
 
@@ -137,7 +137,8 @@ timestep)
   # bring_ball's `fast` with 5 substeps of 2 ms against its 4 of 2.5 ms, side by side in one
   # process: SAC's policy trained under `fast` needs the 2.5 ms under `fidelity` physics (93.2
   # with it, 79.0 with 2 ms, 46.4 with dm_control's 1 ms; docs/bring_ball.md), so a `fast` with a
-  # shorter step is a candidate training default (whether its policies hold is untested). Its cost:
+  # shorter step was a candidate training default. SAC trained under 2 ms did not hold either
+  # (2026-12-24), and this measured 0.81x on one H200: bring_ball trains under `fidelity`. Its cost:
   run timestep 200 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 50 --variants fast fast+dt2
   ;;
@@ -267,6 +268,8 @@ long)
   case $env in bring_ball) check=fidelity ;; door) check=thesis ;; *) check= ;; esac
   args=${LONG_ARGS:---preset gpu $CHAPTER4_RUN}
   [[ " $args " == *" --physics $check "* ]] && check=  # trained under it: no check
+  # bring_ball's default physics is its reference: without --physics it trained under it too.
+  [[ $env == bring_ball && " $args " != *" --physics "* ]] && check=
   # The call's commands end by LONG_LIMIT_S; in the last call the two evaluations take their
   # share of it from the training's.
   limit=${LONG_LIMIT_S:-530} eval_s=${LONG_EVAL_S:-150}

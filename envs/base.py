@@ -205,29 +205,37 @@ class Env(abc.ABC):
 
 def contact_cap(mj_model) -> int | None:
     """MJX's contact cap of a compiled model (its `max_contact_points` numeric: the solver gets
-    only the nearest this many contacts), or None where it has none."""
+    only the nearest this many contacts), or None where it has none. MJX applies the cap per
+    group of contacts of one dimensionality (condim), so one number is the model's cap only
+    where every geom and pair has the same condim (bring_ball's and the door's: 3)."""
     for i in range(mj_model.nnumeric):
         if mj_model.numeric(i).name == "max_contact_points":
+            dims = set(np.asarray(mj_model.geom_condim).tolist())
+            dims |= set(np.asarray(mj_model.pair_dim).tolist())
+            if len(dims) > 1:
+                raise ValueError(f"contact cap per condim group: the model mixes condims {dims}")
             return int(mj_model.numeric_data[mj_model.numeric_adr[i]])
     return None
 
 
 def contacts_within_margin(d: Any) -> jax.Array:
     """How many of the contacts MJX passed to the solver of `d`'s last physics step are within
-    their margin. Under a cap of K this is at most K, and K means that more may have been
-    within margin and dropped: the cap is exact only below it."""
+    their margin (`mjx.kinematics` after the step keeps them). Under a cap of K this is at most
+    K, and K means that more may have been within margin and dropped: the cap is exact only
+    below it."""
     c = d._impl.contact
     return jnp.sum(c.dist < c.includemargin)
 
 
-def at_cap_metric(peak: jax.Array, cap: int | None) -> dict[str, jax.Array]:
-    """`contacts_at_cap` (1.0 or 0.0) for a step whose physics steps saw at most `peak` contacts
-    within margin at once, for a config with a contact cap; nothing for one without. The
-    learner logs its share of env steps (`physics/contacts_at_cap`): how often the cap may have
-    changed the physics."""
+def at_cap_metric(within: jax.Array, cap: int | None) -> dict[str, jax.Array]:
+    """`contacts_at_cap` (1.0 or 0.0) for a control step whose last physics step had `within`
+    contacts within margin (`contacts_within_margin`: one sample of its physics steps, so the
+    loop over them carries nothing), for a config with a contact cap; nothing for one without.
+    The learner logs its share of env steps (`physics/contacts_at_cap`): how often the cap may
+    have changed the physics."""
     if cap is None:
         return {}
-    return {"contacts_at_cap": (peak >= cap).astype(jnp.float32)}
+    return {"contacts_at_cap": (within >= cap).astype(jnp.float32)}
 
 
 def transition_fields(task: SequentialTask, values: jax.Array, values_next: jax.Array):

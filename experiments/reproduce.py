@@ -6,15 +6,14 @@ figures and the results table.
 Each agent (options-chain, option-critic, sac) is one process of `experiments.<env>` with
 `--seeds` vmapped seeds, and the three share the GPU (each gets a third of its memory, so their
 compiles overlap and their kernels interleave). Every run stops at `--total-steps` or after
-`--time-limit` seconds of training, checkpointed (resume any of them with `--resume`). Each run
-ends with its evaluation under the training physics and once more under the env's reference
-physics (`--check-physics`: dm_control's `fidelity` for bring_ball, `thesis` for the door),
-which tells whether what the fast physics trained still holds. The runs train under the env's
-default physics (bring_ball: `fidelity`; the door: `fast`) unless `--physics` says otherwise:
-`--physics fast` trains bring_ball about 8.5x faster on a GPU, and the check then says per run
-whether its behaviour holds under `fidelity` (benchmarks/gpu_suite.sh runs it so). Then
-`experiments.plot` draws Figs. 4.2-4.4 (4.7-4.9 for the door) and `experiments.report` writes
-the table, the claims' verdicts and the physics check.
+`--time-limit` seconds of training, checkpointed (resume any of them with `--resume`). The
+runs train under the env's default physics (bring_ball: `fidelity`; the door: `fast`) unless
+`--physics` says otherwise (`--physics fast` trains bring_ball about 8x faster on a GPU, as
+benchmarks/gpu_suite.sh runs it). Each run ends with its evaluation under the training physics
+and, where that is another, once more under the env's reference physics (`--check-physics`:
+dm_control's `fidelity` for bring_ball, `thesis` for the door), which tells whether what the
+fast physics trained still holds. Then `experiments.plot` draws Figs. 4.2-4.4 (4.7-4.9 for the
+door) and `experiments.report` writes the table, the claims' verdicts and the physics check.
 """
 
 from __future__ import annotations

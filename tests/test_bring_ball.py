@@ -461,14 +461,13 @@ def test_contact_cap_never_drops_a_touching_contact(fast, roll_start, rollout):
     # margin's edge now and then (float32 against float64: 9 of 1200 in the grasp, 2026-12-17).
     diff = traj["contact_within"] - np.minimum(last, cap)
     assert np.abs(diff).max() <= 1 and (diff == 0).mean() > 0.98, np.argwhere(diff != 0)[:5]
-    # The env's `contacts_at_cap` metric flags the steps whose physics steps reached the cap at
-    # any of them (what the learner logs as physics/contacts_at_cap): every step whose last
-    # physics step MJX saw at the cap, and, but for the same edge cases, the steps CPU MuJoCo
-    # counts at the cap at some physics step.
-    at_cap = traj["at_cap"]
-    assert set(np.unique(at_cap)) <= {0.0, 1.0} and at_cap[:, SCRIPTED].max() == 1.0
-    assert np.all(at_cap[traj["contact_within"] == cap] == 1.0)
-    assert (at_cap == (peak == cap)).mean() > 0.98, np.argwhere(at_cap != (peak == cap))[:5]
+    # The env's `contacts_at_cap` metric (what the learner logs as physics/contacts_at_cap)
+    # flags exactly the steps whose last physics step MJX saw at the cap, the grasps among
+    # them, and, but for the same edge cases, those CPU MuJoCo counts at the cap there.
+    at_cap = traj["at_cap"] == 1.0
+    np.testing.assert_array_equal(at_cap, traj["contact_within"] == cap)
+    assert at_cap[:, SCRIPTED].any() and not at_cap.all()
+    assert (at_cap == (last == cap)).mean() > 0.98, np.argwhere(at_cap != (last == cap))[:5]
 
 
 @pytest.fixture(scope="module")
@@ -484,18 +483,17 @@ def fidelity_grasps(fidelity):
 def test_fidelity_contact_cap_never_drops_a_touching_contact(fidelity, fidelity_grasps):
     """`fidelity` passes the nearest 10 contacts to its solver, which is dm_control's physics
     only while no more than 10 are within margin at once: CPU MuJoCo's replay of a grasping
-    rollout under dm_control's options never counts more, and the env flags no step at its cap."""
+    rollout under dm_control's options never counts as many, and the env flags no step at it."""
     cap = contact_cap(fidelity.mj_model)
     assert cap == 10
     start, traj = fidelity_grasps
     assert traj["stage_values"][:, SCRIPTED, 1].max() == 1.0  # a scripted env grasped the ball
     peak, last = _replayed_contacts(fidelity.mj_model, start, traj)
-    assert peak.max() <= cap, peak.max(0)
+    assert peak.max() < cap, peak.max(0)  # headroom: no contact was dropped
     assert peak[:, SCRIPTED].max() >= 6, peak.max(0)  # the grasp brings many within margin
     diff = traj["contact_within"] - last
     assert np.abs(diff).max() <= 1 and (diff == 0).mean() > 0.98, np.argwhere(diff != 0)[:5]
-    at_cap = traj["at_cap"] == 1.0
-    assert (at_cap == (peak == cap)).mean() > 0.98, np.argwhere(at_cap != (peak == cap))[:5]
+    assert not traj["at_cap"].any()
 
 
 def test_reward_identity(rollout):

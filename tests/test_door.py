@@ -519,6 +519,20 @@ def test_model_index_names():
     assert len(ix.arm_qpos) == 7 and len(ix.gripper_qpos) == 6 and ix.eef_site >= 0
 
 
+def test_a_capped_config_flags_its_steps_at_the_cap(batched):
+    """`fast` passes its solver the nearest 8 contacts and flags the steps at that cap
+    (`contacts_at_cap`, logged as physics/contacts_at_cap); `thesis` has no cap and no such
+    metric; a reset and a step carry the same metrics, so auto-resets keep one structure."""
+    key, action = jax.random.PRNGKey(0), jax.ShapeDtypeStruct((7,), jnp.float32)
+    thesis, fast = Door(physics="thesis"), batched[0]
+    assert (fast.contact_cap, thesis.contact_cap) == (8, None)
+    for env, flagged in ((fast, True), (thesis, False)):
+        reset = jax.eval_shape(env.reset, key)
+        step = jax.eval_shape(env.step, reset, action)
+        assert set(reset.metrics) == set(step.metrics), env.config.physics
+        assert ("contacts_at_cap" in step.metrics) == flagged, env.config.physics
+
+
 def test_reference_physics_and_the_controller_ask_for_float32_products(batched, dot_precisions):
     """A GPU runs float32 products at JAX's default precision in TF32: `thesis` computes there
     what the CPU fidelity tests measure, through `Door.step` and through the physics step that

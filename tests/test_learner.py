@@ -417,6 +417,41 @@ class _NaNRewards(Switches):
         return nxt.replace(info={**nxt.info, "subtask_rewards": nan})
 
 
+class _CappedOnOddActions(Switches):
+    """Switches that flags `contacts_at_cap` where the action's first dim is positive, as an env
+    with a contact cap flags its steps at the cap (envs.base.at_cap_metric)."""
+
+    def reset(self, key):
+        s = super().reset(key)
+        return s.replace(metrics={**s.metrics, "contacts_at_cap": jnp.zeros(())})
+
+    def step(self, state, action):
+        nxt = super().step(state, action)
+        flag = (action[0] > 0).astype(jnp.float32)
+        return nxt.replace(metrics={**nxt.metrics, "contacts_at_cap": flag})
+
+
+def test_the_share_of_steps_at_the_contact_cap_is_logged():
+    """physics/contacts_at_cap is the chunk's share of env steps the env flagged at its cap,
+    over every env and step (SAC's one option and the chain's several alike); an env without
+    the metric logs none."""
+    for execution in ("sac", "options-chain"):
+        agent = AgentConfig(**{**TINY, "learning_starts": 256}, execution=execution)
+        lr = Learner(_CappedOnOddActions(), agent, TrainConfig(num_envs=4, chunk_steps=6))
+        step = jax.jit(lr.chunk)
+        ts = lr.init(jax.random.PRNGKey(0))
+        ts, metrics = step(ts)
+        share = float(metrics["physics/contacts_at_cap"])
+        assert 0.0 < share < 1.0  # uniform random actions before learning starts: about a half
+        # The same share from the replayed transitions' actions (collect only: all 24 are kept).
+        size, data = np.asarray(ts.replay.size), jax.tree.map(np.asarray, ts.replay.data)
+        flags = [data["action"][w, : size[w], 0] > 0 for w in range(lr.num_options)]
+        assert size.sum() == 24
+        assert share == pytest.approx(np.concatenate(flags).mean())
+    lr = Learner(Switches(), AgentConfig(**TINY), TrainConfig(num_envs=4, chunk_steps=3))
+    assert "physics/contacts_at_cap" not in jax.jit(lr.chunk)(lr.init(jax.random.PRNGKey(0)))[1]
+
+
 def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus():
     """What the replay holds: each transition's Def. 7 reward for the option that acted, from
     its own stage values; the bonus on the bonus option's transitions only, ξ / sqrt(N) in the

@@ -121,20 +121,14 @@ class BringBall(Env):
     def step(self, state: State, action: jax.Array) -> State:
         ctrl = jnp.clip(action, -1.0, 1.0).astype(state.data.ctrl.dtype)
         data = state.data.replace(ctrl=ctrl)
-
-        def quiet(_, carry):
-            d, peak = carry
-            d = mjx.step(self._mjx_model_no_sensors, d)
-            return d, jnp.maximum(peak, contacts_within_margin(d))
-
+        quiet = lambda _, d: mjx.step(self._mjx_model_no_sensors, d)  # noqa: E731
         with mjx_linesearch.mode(self.linesearch), matmul_precision(self.matmul_precision):
-            data, peak = jax.lax.fori_loop(0, self.n_substeps - 1, quiet, (data, jnp.int32(0)))
+            data = jax.lax.fori_loop(0, self.n_substeps - 1, quiet, data)
             data = mjx.step(self.mjx_model, data)
-            peak = jnp.maximum(peak, contacts_within_margin(data))
             data = mjx.kinematics(self.mjx_model, data)
             reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
             obs = observe(self.ix, data)
-        metrics.update(at_cap_metric(peak, self.contact_cap))
+        metrics.update(at_cap_metric(contacts_within_margin(data), self.contact_cap))
         done = jnp.zeros((), jnp.float32)
         return state.replace(
             data=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info

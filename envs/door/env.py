@@ -114,13 +114,12 @@ class Door(Env):
         return State(data, obs, reward, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        capped = self.contact_cap is not None
-        data, peak = self.physics_step(state.data, action, state.info["posture"], capped)
+        data, _ = self.physics_step(state.data, action, state.info["posture"])
         with matmul_precision(self.matmul_precision):
             reward, metrics, info = self.arrive(data, state.info, state.info["stage_values"])
             obs = observe(self.ix, data)
         metrics["door_angle"] = data.qpos[self.ix.hinge_qpos]
-        metrics.update(at_cap_metric(peak, self.contact_cap))
+        metrics.update(at_cap_metric(contacts_within_margin(data), self.contact_cap))
         done = jnp.zeros((), jnp.float32)
         return state.replace(
             data=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info
