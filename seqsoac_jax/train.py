@@ -907,9 +907,9 @@ def summarize(sums: dict, names: tuple[str, ...]) -> dict:
             out[f"loss/{name}/{k}"] = sums[k][i] / upd[i]
     out["train/updates"] = sums["updated"].sum()
     if "cap_steps" in sums:
-        # The share of env steps whose physics steps had, at some point, as many contacts within
-        # margin as the config's cap passes to the solver (`max_contact_points`): where it may
-        # have dropped one, and the physics differs from the uncapped model's.
+        # The share of env steps whose last physics step had as many contacts within margin as
+        # the config's cap passes to the solver (`max_contact_points`): where it may have
+        # dropped one, and the physics differs from the uncapped model's.
         out["physics/contacts_at_cap"] = sums["cap_steps"] / jnp.maximum(steps.sum(), 1.0)
     return out
 
