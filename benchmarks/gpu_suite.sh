@@ -66,13 +66,14 @@ case $group in
 goals)
   # Each goal's figure once: bring_ball's `fast` and `fidelity` env steps (the issue asks for
   # >= 16384 envs for `fast`), the door's at 8192 envs and at 16384 (its goal is for >= 8192,
-  # and on one H200 8192 passed it by only 6 %), and training at 4096 envs.
+  # and on one H200 8192 passed it by only 6 %), and training at 4096 envs. `fidelity` runs with
+  # its loops kept on the GPU (`--device-loops`, a process of its own), as its goal was met.
   run sweep 110 python -m benchmarks.physics_sweep --model-dir "$M/bring_ball" \
     --num-envs 16384 --steps 50 --variants fast
   run door 150 python -m benchmarks.physics_sweep --env door --model-dir "$M/door" \
     --num-envs 8192 16384 --steps 20 --variants fast
   run fidelity 130 python -m benchmarks.env_throughput --model-dir "$M/bring_ball" \
-    --configs fidelity --num-envs 16384 --steps 50 --dm-control-steps 0
+    --configs fidelity --num-envs 16384 --steps 50 --dm-control-steps 0 --device-loops
   run train 170 python -m benchmarks.train_throughput --env bring_ball --physics fast \
     --models "$M" --num-envs 4096 --batch-size 4096 --chunk-steps 50 --chunks 4 \
     --agents options-chain
