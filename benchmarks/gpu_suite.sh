@@ -266,11 +266,17 @@ long)
   elif [ -d "$dir" ]; then
     rm -rf "$dir"  # a start that died before its first checkpoint: start again
   fi
-  case $env in bring_ball) check=fidelity ;; door) check=thesis ;; *) check= ;; esac
+  # The env's reference physics (checked after training) and its default (what it trains under
+  # without --physics: experiments/<env>.py); a run trained under its reference is not checked.
+  case $env in
+  bring_ball) check=fidelity trained=fidelity ;;
+  door) check=thesis trained=fast ;;
+  *) check= trained= ;;
+  esac
   args=${LONG_ARGS:---preset gpu $CHAPTER4_RUN}
-  [[ " $args " == *" --physics $check "* ]] && check=  # trained under it: no check
-  # bring_ball's default physics is its reference: without --physics it trained under it too.
-  [[ $env == bring_ball && " $args " != *" --physics "* ]] && check=
+  given=' --physics ([^ ]+) '
+  [[ " $args " =~ $given ]] && trained=${BASH_REMATCH[1]}
+  [ "$trained" = "$check" ] && check=
   # The call's commands end by LONG_LIMIT_S; in the last call the two evaluations take their
   # share of it from the training's.
   limit=${LONG_LIMIT_S:-530} eval_s=${LONG_EVAL_S:-150}

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import envs
-from envs.base import contact_cap, layout_mask
+from envs.base import contact_cap, contacts_within_margin, layout_mask
 from envs.bring_ball import BringBall, model, options, task
 from envs.bring_ball.contact_check import ContactPairs, min_distance
 from envs.bring_ball.fidelity import cpu_rollout, deviation
@@ -78,8 +78,8 @@ def _make_rollout(env, batched, steps):
                 subtask_rewards=s.info["subtask_rewards"], stage_values=s.info["stage_values"],
                 count_cell=s.info["count_cell"], at_cap=s.metrics["contacts_at_cap"],
             )  # fmt: skip
-            c = s.data._impl.contact  # the contacts the solver saw (fast: the nearest 8)
-            out["contact_within"] = jnp.sum(c.dist < c.includemargin, -1)
+            # The contacts the solver saw within margin (fast: of the nearest 8).
+            out["contact_within"] = jax.vmap(contacts_within_margin)(s.data)
             return s, out
 
         return jax.lax.scan(body, state, jax.random.split(key, steps))
