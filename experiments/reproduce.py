@@ -8,7 +8,7 @@ Each agent (options-chain, option-critic, sac) is one process of `experiments.<e
 compiles overlap and their kernels interleave). Every run stops at `--total-steps` or after
 `--time-limit` seconds of training, checkpointed (resume any of them with `--resume`). The
 runs train under the env's default physics (bring_ball: `fidelity`; the door: `fast`) unless
-`--physics` says otherwise (`--physics fast` trains bring_ball about 8x faster on a GPU, as
+`--physics` says otherwise (`--physics fast` trains bring_ball 8.3x faster on one H200, as
 benchmarks/gpu_suite.sh runs it). Each run ends with its evaluation under the training physics
 and, where that is another, once more under the env's reference physics (`--check-physics`:
 dm_control's `fidelity` for bring_ball, `thesis` for the door), which tells whether what the
