@@ -33,8 +33,9 @@ export PYTHONUNBUFFERED=1 SEQSOAC_MODELS=${SEQSOAC_MODELS:-exported_models}
 M=$SEQSOAC_MODELS
 # Each agent's run of the Chapter 4 comparison (`reproduce`, `long`): 3 seeds of 1024 envs,
 # under `fast` physics (bring_ball trains under `fidelity` by default, 8.3x slower to train on one H200;
-# each run's networks are checked under it instead: `fidelity`, the door's `thesis`).
-CHAPTER4_RUN="--seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 4 --override buffer_size=300000 --physics fast"
+# each run's networks are checked under it instead: `fidelity`, the door's `thesis`). 16 evaluation
+# episodes per seed (4 until 2026-12-24, which gave one set of SAC networks 82.9 and 58.0).
+CHAPTER4_RUN="--seeds 3 --num-envs 1024 --chunk-steps 100 --eval-episodes 16 --override buffer_size=300000 --physics fast"
 
 run() {  # run NAME SECONDS COMMAND...  (skipped where $ONLY is set and does not name it)
   # With STOP_SIGNAL (e.g. INT: a training command's Ctrl-C, which checkpoints and stops) the

@@ -519,6 +519,30 @@ def test_model_index_names():
     assert len(ix.arm_qpos) == 7 and len(ix.gripper_qpos) == 6 and ix.eef_site >= 0
 
 
+def test_thesis_with_each_of_fasts_departures_adds_up_to_fast():
+    """The `thesis+X` variants change one of `fast`'s departures from `thesis` each, so that an
+    evaluation under each tells which one a `fast`-trained policy needs; together they are
+    `fast`, but for its GPU-only TF32 products (a CPU computes in float32 either way)."""
+    import dataclasses
+
+    from envs.door.model import PHYSICS, VARIANTS, physics_config
+
+    thesis, fast = PHYSICS["thesis"], PHYSICS["fast"]
+    singles = [n for n in VARIANTS if n.startswith("thesis+") and n != "thesis+scan-ls"]
+    changes = {}
+    for name in singles:
+        cfg = physics_config(name)
+        changed = {
+            f.name: getattr(cfg, f.name)
+            for f in dataclasses.fields(cfg)
+            if getattr(cfg, f.name) != getattr(thesis, f.name)
+        }
+        assert changed and all(getattr(fast, k) == v for k, v in changed.items()), name
+        changes.update(changed)
+    combined = dataclasses.replace(thesis, **changes, matmul_precision=fast.matmul_precision)
+    assert combined == fast
+
+
 def test_a_capped_config_flags_its_steps_at_the_cap(batched):
     """`fast` passes its solver the nearest 8 contacts and flags the steps at that cap
     (`contacts_at_cap`, logged as physics/contacts_at_cap); `thesis` has no cap and no such

@@ -117,6 +117,11 @@ VARIANTS: dict[str, dict] = {
     "fast+highest": {"matmul_precision": "highest"},  # float32 products on a GPU (not TF32)
     "thesis": {},
     "thesis+scan-ls": {"linesearch": "scan"},
+    # One of `fast`'s departures each, to tell which one a policy trained under `fast` needs
+    # (`experiments.evaluate RUN --physics VARIANT`; docs/door.md, "A trained policy under both").
+    "thesis+pyramidal": {"cone": "pyramidal"},
+    "thesis+it5": {"iterations": 5, "ls_iterations": 5, "linesearch": "scan"},
+    "thesis+cap8": {"max_contact_points": 8},
 }
 
 
