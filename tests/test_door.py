@@ -520,9 +520,10 @@ def test_model_index_names():
 
 
 def test_thesis_with_each_of_fasts_departures_adds_up_to_fast():
-    """The `thesis+X` variants change one of `fast`'s departures from `thesis` each, so that an
-    evaluation under each tells which one a `fast`-trained policy needs; together they are
-    `fast`, but for its GPU-only TF32 products (a CPU computes in float32 either way)."""
+    """The `thesis+X` variants each change one of `fast`'s departures from `thesis` (the solver's
+    iterations together with its fixed line-search scan), so that an evaluation under each tells
+    which one a `fast`-trained policy needs; together they are `fast`, but for its GPU-only TF32
+    products (a CPU computes in float32 either way)."""
     import dataclasses
 
     from envs.door.model import PHYSICS, VARIANTS, physics_config
