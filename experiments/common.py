@@ -730,14 +730,25 @@ def brief_summary(summary: dict) -> dict:
 
 
 def evaluate_run(
-    learner: Learner, params, target_critic, num_episodes: int, key, record: bool = False
+    learner: Learner,
+    params,
+    target_critic,
+    num_episodes: int,
+    key,
+    record: bool = False,
+    greedy_terminations: bool = False,
 ):
     """(summary, trajectories) of a deterministic evaluation of every seed: max potential,
     return, option use, and why the options hand over where they do (`eval/switching`). The
     networks are a run's [devices, seeds, ...] (the same on every device). With `record`, the
-    trajectories hold seed 0's first episode's env data too (`data`, for `write_video`)."""
+    trajectories hold seed 0's first episode's env data too (`data`, for `write_video`).
+    `greedy_terminations`: terminate where β > 0.5 instead of sampling (`Learner.evaluate`)."""
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
-    ev = jax.jit(lambda p, t, k: learner.evaluate_seeds(p, t, k, num_episodes, record=record))
+    ev = jax.jit(
+        lambda p, t, k: learner.evaluate_seeds(
+            p, t, k, num_episodes, record=record, greedy_terminations=greedy_terminations
+        )
+    )
     traj = jax.device_get(ev(params, target_critic, key))
     per_seed_use = [
         option_use(
@@ -794,6 +805,7 @@ def evaluate_run(
         "eval/partition_score": partition("partitioned"),
         "eval/partition_score_whole_episode": partition("partitioned_whole"),
         "eval/partition_version": PARTITION_VERSION,
+        "eval/terminations": "greedy" if greedy_terminations else "sampled",
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
         "eval/switching": switch,

@@ -11,6 +11,12 @@ use) and, with `--video`, an option-annotated video of seed 0's first episode.
 bring_ball policy trained under `fast` checked under dm_control's `fidelity`: the fast config is
 fit for training only if what it trains still works under the reference physics. Its files are
 `eval_<NAME>.json` / `.npz` (and `eval_episode_<NAME>`), next to the run's own `eval.json`.
+
+`--terminations greedy` terminates an option where β > 0.5 instead of sampling β: where the
+terminations point, with the sampling's hand-overs at β near 0.5 taken out (the lapping of a chain
+whose options agree in value). It is an analysis, not the learned behaviour; its files carry
+`_greedy-terminations` after the physics suffix, and `experiments.plot` / `.report` leave them
+out of the physics checks.
 The env is rebuilt with the run's `--env-override` fields (`Run.env_overrides` of its config).
 """
 
@@ -116,6 +122,13 @@ def main(argv=None):
         help="evaluate under this physics config (default: the run's own); writes eval_<NAME>.*",
     )
     p.add_argument(
+        "--terminations",
+        choices=("sampled", "greedy"),
+        default="sampled",
+        help="sampled: Bernoulli(β), as in training (Algorithm 4); greedy: terminate where "
+        "β > 0.5; writes eval*_greedy-terminations.*",
+    )
+    p.add_argument(
         "--compile-cache",
         default="default",
         help="JAX's persistent compilation cache folder, or none (as the training commands')",
@@ -144,12 +157,16 @@ def main(argv=None):
         env = envs.make_simulated(run["env"], physics, a.models, **env_cfg)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
-    suffix = "" if physics == run["physics"] else physics_suffix(physics)
+    own_physics = physics == run["physics"]
+    greedy = a.terminations == "greedy"
+    suffix = ("" if own_physics else physics_suffix(physics)) + (
+        "_greedy-terminations" if greedy else ""
+    )
     learner = Learner(env, agent, train, num_shards=run.get("devices", 1))
     # The checkpoint holds the env states of the run's own physics (their contact arrays differ
     # between configs): its structure locates the networks, the only leaves read.
     trained = learner
-    if suffix:
+    if not own_physics:
         trained_env = envs.make_simulated(run["env"], run["physics"], a.models, **env_cfg)
         trained = Learner(trained_env, agent, train, num_shards=learner.num_shards)
     keys = jax.random.split(jax.random.PRNGKey(0), train.num_seeds)
@@ -160,7 +177,7 @@ def main(argv=None):
         raise SystemExit(f"error: {e}") from None
     episodes = a.episodes or train.eval_episodes
     key = jax.random.PRNGKey(a.seed)
-    summary, traj = evaluate_run(learner, params, target_critic, episodes, key, a.video)
+    summary, traj = evaluate_run(learner, params, target_critic, episodes, key, a.video, greedy)
     summary["checkpoint_chunk"] = chunk
     summary["eval/physics"] = physics
     save_evaluation(a.run, summary, traj, learner.spec.names, suffix)

@@ -714,22 +714,41 @@ class Learner:
     # --- evaluation -----------------------------------------------------------------------------
 
     def evaluate(
-        self, params, target_critic, key, num_episodes: int, deterministic=True, record=False
+        self,
+        params,
+        target_critic,
+        key,
+        num_episodes: int,
+        deterministic=True,
+        record=False,
+        greedy_terminations=False,
     ):
         """Whole episodes; `deterministic` takes the actors' mean actions and the argmax of π_Ω.
 
-        Terminations stay Bernoulli samples of β (the entropy term of Eq. 3.8 keeps β away from
-        0 and 1 wherever the option values agree, so a β > 0.5 threshold would freeze the chain
-        there). Returns per-step `task_potential` (of s'), `option` and `stage_values` (of the state
-        it acted in), `reward`, and at s' the current option's `beta`, every option's value
-        `option_values` [.., N] (from the target critics, as Û reads them) and
-        `next_stage_values`, all [T, E, ...]; and the per-episode `max_potential`, `return` [E].
-        With `record`, also `data`: the env data of episode 0 after each step, [T, ...].
+        Terminations stay Bernoulli samples of β (Algorithm 4, line 5: the entropy term of
+        Eq. 3.8 keeps β away from 0 and 1 wherever the option values agree, so the policy the
+        options learned is the sampled one). `greedy_terminations` terminates instead where
+        β > 0.5, the more likely outcome: an analysis of where the terminations point, not the
+        learned behaviour. Returns per-step `task_potential` (of s'), `option` and
+        `stage_values` (of the state it acted in), `reward`, and at s' the current option's
+        `beta`, every option's value `option_values` [.., N] (from the target critics, as Û
+        reads them) and `next_stage_values`, all [T, E, ...]; and the per-episode
+        `max_potential`, `return` [E]. With `record`, also `data`: the env data of episode 0
+        after each step, [T, ...].
         """
-        return self._evaluate(params, target_critic, key, num_episodes, deterministic, record)
+        return self._evaluate(
+            params, target_critic, key, num_episodes, deterministic, record, greedy_terminations
+        )
 
     def evaluate_seeds(
-        self, params, target_critic, key, num_episodes: int, deterministic=True, record=False
+        self,
+        params,
+        target_critic,
+        key,
+        num_episodes: int,
+        deterministic=True,
+        record=False,
+        greedy_terminations=False,
     ):
         """`jax.vmap(evaluate, in_axes=(0, 0, None))` over the seed axis of the networks, every
         seed on the same episodes (`key`), with the seeds' envs stepped as one batch (see
@@ -737,11 +756,26 @@ class Learner:
         episode 0 alone, [T, ...] (the one episode a video shows)."""
         num_seeds = jax.tree.leaves(params)[0].shape[0]
         return self._evaluate(
-            params, target_critic, key, num_episodes, deterministic, record, num_seeds
+            params,
+            target_critic,
+            key,
+            num_episodes,
+            deterministic,
+            record,
+            greedy_terminations,
+            num_seeds,
         )
 
     def _evaluate(
-        self, params, target_critic, key, num_episodes, deterministic, record, num_seeds=None
+        self,
+        params,
+        target_critic,
+        key,
+        num_episodes,
+        deterministic,
+        record,
+        greedy_terminations=False,
+        num_seeds=None,
     ):
         benv = BatchedEnv(self.env, num_episodes)
         if num_seeds is None:
@@ -771,7 +805,10 @@ class Learner:
                 r = option_reward_from_subtask_rewards(nxt.info["subtask_rewards"], option)
             s2 = nxt.info["final_obs"]
             beta = self.termination_probs(params, option, s2)
-            terminate = jax.random.uniform(k_term, beta.shape) < beta
+            if greedy_terminations:
+                terminate = beta > 0.5
+            else:
+                terminate = jax.random.uniform(k_term, beta.shape) < beta
             sv2 = nxt.info["final_stage_values"]
             # Every option's value at s', for option-critic's choice and for the switching
             # diagnostics of every options agent (`seqsoac_jax.evaluation.switching`).

@@ -105,6 +105,11 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch, capsys):
     shutil.rmtree(bare / checkpoint.NETWORKS)
     with pytest.raises(SystemExit, match="no checkpoint and no saved networks"):
         evaluate.main([str(bare)])
+    # Terminations at β > 0.5 (an analysis) go to files of their own; eval.json stays sampled.
+    greedy = evaluate.main([run, "--episodes", "2", "--terminations", "greedy"])
+    assert (greedy["eval/terminations"], summary["eval/terminations"]) == ("greedy", "sampled")
+    assert json.load(open(os.path.join(run, "eval.json")))["eval/terminations"] == "sampled"
+    assert os.path.exists(os.path.join(run, "eval_greedy-terminations.json"))
 
     out = plot.main([run, "--out", str(tmp_path / "figs")])
     figs = set(os.listdir(out))

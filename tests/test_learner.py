@@ -657,3 +657,23 @@ def test_train_is_init_and_every_chunk_in_one_pure_program(env):
         np.testing.assert_allclose(np.asarray(a[1]), np.asarray(b), rtol=1e-4, atol=1e-5)
     theirs = jax.tree.leaves(seeds.params)[0]
     assert not np.allclose(theirs[0], theirs[1])
+
+
+def test_greedy_terminations_hand_over_exactly_where_beta_exceeds_a_half(learner):
+    """`evaluate(..., greedy_terminations=True)` hands the chain on at the step after each β > 0.5
+    and nowhere else; the default samples β (Algorithm 4), which at the initial β near 0.5
+    disagrees with that threshold on some steps."""
+    key = jax.random.PRNGKey(3)
+    ts = jax.jit(learner.init)(key)
+
+    def handovers(greedy):
+        run = jax.jit(lambda p, t: learner.evaluate(p, t, key, 8, greedy_terminations=greedy))
+        ev = jax.device_get(run(ts.params, ts.target_critic))
+        switched = ev["option"][1:] != ev["option"][:-1]
+        return switched, ev["beta"][:-1] > 0.5
+
+    switched, above = handovers(True)
+    assert above.any() and (~above).any()  # both cases occur, so the identity says something
+    np.testing.assert_array_equal(switched, above)
+    switched, above = handovers(False)
+    assert (switched != above).any()

@@ -248,6 +248,30 @@ def test_runs_without_a_logged_chunk_are_skipped(tmp_path, capsys):
         load_runs([str(tmp_path)])
 
 
+def test_a_greedy_terminations_evaluation_is_no_physics_check(tmp_path):
+    """`experiments.evaluate --terminations greedy` writes eval*_greedy-terminations.json: the
+    report's physics checks read the other eval_*.json files and leave it out."""
+    import json
+
+    from experiments.plot import load_run
+
+    config = {"AgentConfig": {"execution": "options-chain"}, "Run": {"env": "bring_ball"}}
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    (tmp_path / "metrics.jsonl").write_text(json.dumps({"env_steps": 10}) + "\n")
+    evals = {
+        "eval_fidelity.json": {"eval/physics": "fidelity", "eval/terminations": "sampled"},
+        "eval_greedy-terminations.json": {"eval/physics": "fast", "eval/terminations": "greedy"},
+        "eval_fidelity_greedy-terminations.json": {
+            "eval/physics": "fidelity",
+            "eval/terminations": "greedy",
+        },
+    }
+    for name, summary in evals.items():
+        (tmp_path / name).write_text(json.dumps({**summary, "eval/max_task_potential": 1.0}))
+    other = load_run(str(tmp_path))["eval_other_physics"]
+    assert list(other) == ["fidelity"] and other["fidelity"]["eval/terminations"] == "sampled"
+
+
 def test_curves_count_rows_logged_before_a_metric_existed_as_nan():
     """A run resumed by a version that logs a new per-seed metric: its older rows lack the key."""
     from experiments.plot import curves
