@@ -707,7 +707,8 @@ def save_evaluation(
     run_dir: str, summary: dict, traj: dict, option_names, suffix: str = ""
 ) -> None:
     """eval<suffix>.json (the summary) and eval<suffix>.npz (the trajectories [S, T, E, ...] for
-    the figures); the suffix names another physics config than the run's (`_fidelity`)."""
+    the figures); the suffix names another physics config than the run's (`_fidelity`), and
+    greedy terminations (`_greedy-terminations`, experiments.evaluate)."""
     with open(os.path.join(run_dir, f"eval{suffix}.json"), "w") as f:
         json.dump(summary, f, indent=2)
     np.savez_compressed(

@@ -3,7 +3,8 @@
 Rebuilds the env and learner from the run's `config.json`, restores the last checkpoint's
 networks (or, in a run folder that came back without its checkpoints, the networks saved beside
 them: RUN/networks, seqsoac_jax/checkpoint.py), runs
-deterministic evaluation episodes (mean actions, greedy π_Ω, Bernoulli terminations) for every
+deterministic evaluation episodes (mean actions, greedy π_Ω, Bernoulli terminations unless
+`--terminations greedy`) for every
 seed, and writes `eval.json` / `eval.npz` (max task potential, return, partition score, option
 use) and, with `--video`, an option-annotated video of seed 0's first episode.
 
@@ -12,9 +13,8 @@ bring_ball policy trained under `fast` checked under dm_control's `fidelity`: th
 fit for training only if what it trains still works under the reference physics. Its files are
 `eval_<NAME>.json` / `.npz` (and `eval_episode_<NAME>`), next to the run's own `eval.json`.
 
-`--terminations greedy` terminates an option where β > 0.5 instead of sampling β: where the
-terminations point, with the sampling's hand-overs at β near 0.5 taken out (the lapping of a chain
-whose options agree in value). It is an analysis, not the learned behaviour; its files carry
+`--terminations greedy` terminates an option exactly where β > 0.5, with the sampling noise taken
+out: where the terminations point. It is an analysis, not the learned behaviour; its files carry
 `_greedy-terminations` after the physics suffix, and `experiments.plot` / `.report` leave them
 out of the physics checks.
 The env is rebuilt with the run's `--env-override` fields (`Run.env_overrides` of its config).

@@ -677,3 +677,11 @@ def test_greedy_terminations_hand_over_exactly_where_beta_exceeds_a_half(learner
     np.testing.assert_array_equal(switched, above)
     switched, above = handovers(False)
     assert (switched != above).any()
+    # The same where the seeds' envs step as one batch (`evaluate_seeds`, experiments.evaluate).
+    seeds = Learner(learner.env, learner.agent, TrainConfig(num_envs=4, chunk_steps=5, num_seeds=2))
+    tss = jax.jit(seeds.init_seeds)(jax.random.split(key, 2))
+    run = jax.jit(lambda p, t: seeds.evaluate_seeds(p, t, key, 8, greedy_terminations=True))
+    ev = jax.device_get(run(tss.params, tss.target_critic))
+    above = ev["beta"][:, :-1] > 0.5
+    assert above.any() and (~above).any()
+    np.testing.assert_array_equal(ev["option"][:, 1:] != ev["option"][:, :-1], above)
