@@ -6,8 +6,9 @@
 `--agent options-chain|option-critic|sac`, `--preset thesis|fast|gpu`, `--physics fidelity|fast`;
 `--help` lists every flag. The physics default is `fidelity`, dm_control's own options: `fast`
 (about 9x the env steps/s on one H100) trains policies that do not all hold under `fidelity`
-(SAC's does not, option-critic's does; docs/bring_ball.md, "A trained policy under both"), so
-a run under `fast` is a throughput choice to check with `--check-physics fidelity`.
+(SAC's does not, option-critic's and the options chain's do; docs/bring_ball.md, "A trained
+policy under both"), so a run under `fast` is a throughput choice to check with
+`--check-physics fidelity`.
 """
 
 from experiments.common import Args, main

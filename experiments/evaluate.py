@@ -177,7 +177,9 @@ def main(argv=None):
         raise SystemExit(f"error: {e}") from None
     episodes = a.episodes or train.eval_episodes
     key = jax.random.PRNGKey(a.seed)
-    summary, traj = evaluate_run(learner, params, target_critic, episodes, key, a.video, greedy)
+    summary, traj = evaluate_run(
+        learner, params, target_critic, episodes, key, a.video, greedy_terminations=greedy
+    )
     summary["checkpoint_chunk"] = chunk
     summary["eval/physics"] = physics
     save_evaluation(a.run, summary, traj, learner.spec.names, suffix)

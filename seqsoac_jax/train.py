@@ -737,7 +737,13 @@ class Learner:
         after each step, [T, ...].
         """
         return self._evaluate(
-            params, target_critic, key, num_episodes, deterministic, record, greedy_terminations
+            params,
+            target_critic,
+            key,
+            num_episodes,
+            deterministic,
+            record,
+            greedy_terminations=greedy_terminations,
         )
 
     def evaluate_seeds(
@@ -762,8 +768,8 @@ class Learner:
             num_episodes,
             deterministic,
             record,
-            greedy_terminations,
-            num_seeds,
+            greedy_terminations=greedy_terminations,
+            num_seeds=num_seeds,
         )
 
     def _evaluate(
@@ -774,8 +780,9 @@ class Learner:
         num_episodes,
         deterministic,
         record,
-        greedy_terminations=False,
-        num_seeds=None,
+        *,
+        greedy_terminations: bool,
+        num_seeds: int | None = None,
     ):
         benv = BatchedEnv(self.env, num_episodes)
         if num_seeds is None:
