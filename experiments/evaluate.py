@@ -44,10 +44,9 @@ def render_frames(env_name: str, env, data) -> list:
 
         return render(data)
     from importlib import import_module
-    from types import SimpleNamespace
 
     render = import_module(f"envs.{env_name}.render").render
-    return render(env, SimpleNamespace(data=data))
+    return render(env, data)
 
 
 def write_video(run_dir: str, env_name: str, learner, traj: dict, suffix: str = "") -> str:

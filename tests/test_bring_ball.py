@@ -634,7 +634,7 @@ def test_render_frames(fast, rollout):
 
     _, traj = rollout
     data = types.SimpleNamespace(**{f: traj[f][:3, 2:3] for f in DATA_FIELDS})
-    frames = render(fast, types.SimpleNamespace(data=data), height=48, width=64)
+    frames = render(fast, data, height=48, width=64)
     assert len(frames) == 3 and frames[0].shape == (48, 64, 3) and frames[0].dtype == np.uint8
     assert frames[0].std() > 0
 

@@ -502,16 +502,21 @@ def test_mjx_rollout(batched, opened):
 
 
 @mjx_tests
-def test_render_batch_of_one(batched):
-    from envs.door.render import render
+def test_render_frames_of_a_sequence(batched):
+    """The video's path (experiments.evaluate.render_frames) hands the door's renderer env data
+    stacked along time, as an evaluation records it; two envs' resets stand in for two steps."""
+    from experiments.evaluate import render_frames
 
     env, _, reset, _ = batched
-    s = reset(jax.random.PRNGKey(1))
     try:
-        frames = render(env, jax.tree.map(lambda x: x[:1], s.data), height=48, width=64)
-    except Exception as e:  # no GL on this machine
-        pytest.skip(f"no rendering backend: {e}")
-    assert frames.shape == (1, 48, 64, 3) and frames.std() > 0
+        mujoco.Renderer(env.mj_model, 32, 32).close()
+    except Exception as e:  # no GL here (e.g. no libosmesa6)
+        pytest.skip(f"no offscreen GL for mujoco.Renderer (MUJOCO_GL=osmesa/egl): {e}")
+    s = reset(jax.random.PRNGKey(1))
+    data = jax.tree.map(lambda x: np.asarray(x[:2]), s.data)
+    frames = render_frames("door", env, data)
+    assert np.asarray(frames).shape[:1] == (2,) and np.asarray(frames).std() > 0
+    assert not np.array_equal(frames[0], frames[1])  # two poses, two frames
 
 
 def test_model_index_names():

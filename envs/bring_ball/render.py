@@ -5,19 +5,18 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from envs.base import State
 from envs.bring_ball.env import BringBall
 
 
 def render(
     env: BringBall,
-    trajectory: State,
+    data,
     camera: str = "fixed",
     height: int = 240,
     width: int = 320,
 ) -> list[np.ndarray]:
-    """One RGB frame [H, W, 3] per state of a [T] (or batch-of-one [T, 1]) stacked trajectory."""
-    data = trajectory.data
+    """One RGB frame [H, W, 3] per state of env data stacked along time: [T] (or a batch of one,
+    [T, 1]); of its fields only qpos, qvel, mocap_pos and mocap_quat are read."""
     fields = {f: np.asarray(getattr(data, f)) for f in ("qpos", "qvel", "mocap_pos", "mocap_quat")}
     if fields["qpos"].ndim == 3:  # [T, 1, nq]: a batch of one
         if fields["qpos"].shape[1] != 1:
