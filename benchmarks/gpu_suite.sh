@@ -257,7 +257,11 @@ long)
   # LOGDIR/long_ENV.tgz after every call, its networks in LOGDIR/networks_RUN.tgz
   # (`experiments.evaluate` runs on them elsewhere: video, other physics).
   # LONG_ENV (bring_ball), LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings
-  # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`).
+  # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`). A call can last LONG_LIMIT_S + 60 s
+  # (the Ctrl-C's grace before the kill) and the archives' packing after that: give the
+  # invocation LONG_LIMIT_S + 90 s or more, or it is cut before the archives are written.
+  # The door's compile takes 75-100 s on one H100: at LONG_LIMIT_S - LONG_SLOT_S below
+  # about 110 s the limit, not --time-limit, stops its training (and its evaluation).
   env=${LONG_ENV:-bring_ball}
   dir=${LONG_DIR:-runs/long}/${env}__${LONG_AGENT:-options-chain}
   where=(--out "$dir")
