@@ -260,8 +260,9 @@ long)
   # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`). A call can last LONG_LIMIT_S + 60 s
   # (the Ctrl-C's grace before the kill) and the archives' packing after that: give the
   # invocation LONG_LIMIT_S + 90 s or more, or it is cut before the archives are written.
-  # The door's compile takes 75-100 s on one H100: at LONG_LIMIT_S - LONG_SLOT_S below
-  # about 110 s the limit, not --time-limit, stops its training (and its evaluation).
+  # The door's compile took 73-98 s on one H100: at LONG_LIMIT_S - LONG_SLOT_S of 110 s or
+  # less the limit, not --time-limit, stops its training (and its evaluation); give it 120 s
+  # or more (with LONG_LAST=1 the limit is 2 x LONG_EVAL_S shorter: count that too).
   env=${LONG_ENV:-bring_ball}
   dir=${LONG_DIR:-runs/long}/${env}__${LONG_AGENT:-options-chain}
   where=(--out "$dir")

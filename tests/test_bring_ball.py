@@ -630,13 +630,16 @@ def test_render_frames(fast, rollout):
         renderer.close()
     except Exception as e:  # no GL here (e.g. no libosmesa6)
         pytest.skip(f"no offscreen GL for mujoco.Renderer (MUJOCO_GL=osmesa/egl): {e}")
+    from envs.bring_ball.render import render
     from experiments.evaluate import render_frames
 
-    _, traj = rollout  # the video's path: env data stacked along time, here a batch of one
-    data = types.SimpleNamespace(**{f: traj[f][:3, 2:3] for f in DATA_FIELDS})
+    _, traj = rollout  # the video's path: env data stacked along time, [T]
+    data = types.SimpleNamespace(**{f: traj[f][:3, 2] for f in DATA_FIELDS})
     frames = render_frames("bring_ball", fast, data)
     assert len(frames) == 3 and frames[0].shape == (240, 320, 3) and frames[0].dtype == np.uint8
     assert frames[0].std() > 0
+    one = types.SimpleNamespace(**{f: traj[f][:3, 2:3] for f in DATA_FIELDS})  # [T, 1]
+    assert np.array_equal(np.stack(render(fast, one)), np.stack(frames))
 
 
 def test_fidelity_physics_asks_for_float32_products(fast, fidelity, dot_precisions):
