@@ -16,6 +16,21 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 @pytest.fixture
+def require_offscreen_gl():
+    """`require(mj_model)` skips the test where `mujoco.Renderer` cannot render offscreen (no
+    libosmesa6 for MUJOCO_GL=osmesa, no EGL), so render tests fail only on their own errors."""
+    import mujoco
+
+    def require(mj_model):
+        try:
+            mujoco.Renderer(mj_model, 32, 32).close()
+        except Exception as e:
+            pytest.skip(f"no offscreen GL for mujoco.Renderer (MUJOCO_GL=osmesa/egl): {e}")
+
+    return require
+
+
+@pytest.fixture
 def dot_precisions():
     """Counts of a function's matrix products at each precision, from its lowered StableHLO
     (traced, not compiled): `count(fn, *args, static_argnums=())`."""

@@ -624,12 +624,8 @@ def test_brax_adapter_shapes_under_brax_training_wrappers(fast):
     assert jax.tree.structure(w2) == jax.tree.structure(w)
 
 
-def test_render_frames(fast, rollout):
-    try:
-        renderer = mujoco.Renderer(fast.mj_model, 32, 32)
-        renderer.close()
-    except Exception as e:  # no GL here (e.g. no libosmesa6)
-        pytest.skip(f"no offscreen GL for mujoco.Renderer (MUJOCO_GL=osmesa/egl): {e}")
+def test_render_frames(fast, rollout, require_offscreen_gl):
+    require_offscreen_gl(fast.mj_model)
     from envs.bring_ball.render import render
     from experiments.evaluate import render_frames
 

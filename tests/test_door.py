@@ -502,16 +502,13 @@ def test_mjx_rollout(batched, opened):
 
 
 @mjx_tests
-def test_render_frames_of_a_sequence(batched):
+def test_render_frames_of_a_sequence(batched, require_offscreen_gl):
     """The video's path (experiments.evaluate.render_frames) hands the door's renderer env data
     stacked along time, as an evaluation records it; two envs' resets stand in for two steps."""
     from experiments.evaluate import render_frames
 
     env, _, reset, _ = batched
-    try:
-        mujoco.Renderer(env.mj_model, 32, 32).close()
-    except Exception as e:  # no GL here (e.g. no libosmesa6)
-        pytest.skip(f"no offscreen GL for mujoco.Renderer (MUJOCO_GL=osmesa/egl): {e}")
+    require_offscreen_gl(env.mj_model)
     s = reset(jax.random.PRNGKey(1))
     data = jax.tree.map(lambda x: np.asarray(x[:2]), s.data)
     frames = render_frames("door", env, data)
