@@ -34,6 +34,7 @@ from seqsoac_jax.config import (
 from seqsoac_jax.evaluation import (
     PARTITION_VERSION,
     option_use,
+    reward_ledger,
     switch_gains,
     switching,
     undone,
@@ -726,7 +727,7 @@ def save_evaluation(
 
 def brief_summary(summary: dict) -> dict:
     """The evaluation summary's headline figures, for the console (eval.json has them all)."""
-    tables = ("eval/switching", "eval/undone")
+    tables = ("eval/switching", "eval/undone", "eval/ledger")
     return {k: v for k, v in summary.items() if "per_seed" not in k and k not in tables}
 
 
@@ -740,17 +741,26 @@ def evaluate_run(
     greedy_terminations: bool = False,
 ):
     """(summary, trajectories) of a deterministic evaluation of every seed: max potential,
-    return, option use, and why the options hand over where they do (`eval/switching`). The
-    networks are a run's [devices, seeds, ...] (the same on every device). With `record`, the
-    trajectories hold seed 0's first episode's env data too (`data`, for `write_video`).
-    `greedy_terminations`: terminate where β > 0.5 instead of sampling (`Learner.evaluate`)."""
+    return, option use, why the options hand over where they do (`eval/switching`) and where
+    Def. 7 pays the progress (`eval/ledger`). The networks are a run's [devices, seeds, ...]
+    (the same on every device). With `record`, the trajectories hold seed 0's first episode's
+    env data too (`data`, for `write_video`). `greedy_terminations`: terminate where β > 0.5
+    instead of sampling (`Learner.evaluate`).
+
+    The episode is recorded either way, and dropped without `record`: the program that records
+    it rounds differently from one that does not, and on the door's contacts a difference of
+    6e-6 in Φ after one step grew into other option choices in most episodes (experiments/
+    RESULTS.md, "Where Def. 7 pays the progress"), so the figures of an evaluation do not
+    depend on whether it writes a video."""
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
     ev = jax.jit(
         lambda p, t, k: learner.evaluate_seeds(
-            p, t, k, num_episodes, record=record, greedy_terminations=greedy_terminations
+            p, t, k, num_episodes, record=True, greedy_terminations=greedy_terminations
         )
     )
     traj = jax.device_get(ev(params, target_critic, key))
+    if not record:
+        del traj["data"]
     per_seed_use = [
         option_use(
             learner.env.task,
@@ -773,8 +783,16 @@ def evaluate_run(
         learner.agent.option_temperature,
     )
     traj["switch_gain"] = gains.astype(np.float32)
-    switch, lost = {}, {}  # SAC: one option, nothing hands over
+    switch, lost, ledger = {}, {}, {}  # SAC: one option, nothing hands over
     if learner.spec.execution != "sac":
+        ledger = reward_ledger(
+            learner.env.task,
+            learner.spec.names,
+            traj["option"],
+            traj["stage_values"],
+            traj["next_stage_values"],
+        )
+        ledger["trained_reward"] = learner.agent.option_reward  # the return is Def. 7's if def7
         lost = undone(
             learner.env.task,
             learner.spec.names,
@@ -811,5 +829,6 @@ def evaluate_run(
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
         "eval/switching": switch,
         "eval/undone": lost,
+        "eval/ledger": ledger,
         **at_cap,
     }, traj

@@ -97,6 +97,26 @@ def undone_table(undone: dict) -> str:
     )
 
 
+def ledger_table(ledger: dict) -> str:
+    """`eval/ledger` as text: per subtask its gains and losses per episode and the share of the
+    gains paid to its own option (Def. 7), then the episode's ΔΦ and the gains left unpaid."""
+    rows = []
+    for name, r in ledger["subtasks"].items():
+        paid = "-" if r["paid_share"] is None else f"{r['paid_share']:.3f}"
+        rows.append(f"  {name}: gains {r['gains']:.2f}, losses {r['losses']:.2f}, paid {paid}")
+    rows.append(
+        f"  potential change {ledger['potential_change']:.2f}, unpaid {ledger['unpaid']:.2f}"
+    )
+    scheme = ledger.get("trained_reward", "def7")
+    if scheme == "def7":
+        head = (
+            "where Def. 7 pays the progress (per episode; its return = potential change - unpaid):"
+        )
+    else:  # an ablation's return is its own scheme's
+        head = f"where Def. 7 would pay the progress (per episode; trained under {scheme!r}):"
+    return "\n".join([head, *rows])
+
+
 def main(argv=None):
     from experiments.common import (
         brief_summary,
@@ -187,6 +207,8 @@ def main(argv=None):
         print(switching_table(summary["eval/switching"]))
     if any(summary.get("eval/undone", {}).values()):
         print(undone_table(summary["eval/undone"]))
+    if summary.get("eval/ledger"):
+        print(ledger_table(summary["eval/ledger"]))
 
     if a.video:
         path = write_video(a.run, run["env"], learner, traj, suffix)

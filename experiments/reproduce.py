@@ -24,22 +24,23 @@ import subprocess
 import sys
 
 from seqsoac_jax.config import EXECUTION_MODELS as AGENTS
-from seqsoac_jax.config import unused_settings
+from seqsoac_jax.config import refused_settings
 
 REFERENCE_PHYSICS = {"bring_ball": "fidelity", "door": "thesis"}
 
 
 def _for_agent(extra: list[str], agent: str) -> list[str]:
-    """The arguments for one agent's run: `--override` items of the chain's own settings
-    (seqsoac_jax.config.CHAIN_ONLY) are left out of the other agents' runs, which refuse them,
-    so that an ablation of the chain (`--override kappa=0.1`) still trains the baselines."""
-    unused = unused_settings(agent)
+    """The arguments for one agent's run: `--override` items of settings the agent refuses
+    (seqsoac_jax.config.refused_settings: the chain's own for the others, the options agents'
+    own for SAC) are left out of its run, so that an ablation of the chain (`--override
+    kappa=0.1`) or of Def. 7 (`option_reward=potential`) still trains the baselines."""
+    refused = refused_settings(agent)
     out, in_override = [], False
     for x in extra:
         if x.startswith("--"):
             in_override = x == "--override"
-        elif in_override and x.split("=", 1)[0] in unused:
-            print(f"note: {x} is the options chain's alone: not passed to {agent}")
+        elif in_override and x.split("=", 1)[0] in refused:
+            print(f"note: {x} is not {agent}'s setting: not passed to it")
             continue
         out.append(x)
     return out

@@ -112,14 +112,25 @@ MAY_CHANGE_ON_RESUME = (
 )
 
 
+# Fields added to the configs since runs were first recorded, with the value a run recorded
+# before then trained with: such a run's config lacks them, and still resumes and evaluates.
+ADDED_SINCE = {"AgentConfig.option_reward": "def7"}
+
+
 def config_differences(saved: dict, now: dict) -> list[str]:
-    """`section.field` names whose values differ, apart from the MAY_CHANGE_ON_RESUME ones."""
+    """`section.field` names whose values differ, apart from the MAY_CHANGE_ON_RESUME ones (a
+    field of ADDED_SINCE that `saved` lacks counts as its value there)."""
+
+    def value(config: dict, sec: str, k: str):
+        if k in config.get(sec, {}):
+            return config[sec][k]
+        return ADDED_SINCE.get(f"{sec}.{k}")
+
     return sorted(
         f"{sec}.{k}"
         for sec in set(saved) | set(now)
         for k in set(saved.get(sec, {})) | set(now.get(sec, {}))
-        if saved.get(sec, {}).get(k) != now.get(sec, {}).get(k)
-        and f"{sec}.{k}" not in MAY_CHANGE_ON_RESUME
+        if value(saved, sec, k) != value(now, sec, k) and f"{sec}.{k}" not in MAY_CHANGE_ON_RESUME
     )
 
 

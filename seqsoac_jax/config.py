@@ -14,6 +14,7 @@ import json
 import math
 from collections.abc import Sequence
 
+from seqsoac_jax.tasks.stages import OPTION_REWARDS
 from seqsoac_jax.typed_fields import checked
 
 EXECUTION_MODELS = ("options-chain", "option-critic", "sac")
@@ -25,6 +26,16 @@ CHAIN_ONLY = ("kappa",)
 def unused_settings(execution: str | None) -> tuple[str, ...]:
     """The AgentConfig fields an execution model does not use (CHAIN_ONLY but for the chain)."""
     return () if execution in (None, "options-chain") else CHAIN_ONLY
+
+
+# Settings of the options agents alone: SAC is paid Φ(s') − Φ(s) and refuses another scheme.
+OPTIONS_ONLY = ("option_reward",)
+
+
+def refused_settings(execution: str | None) -> tuple[str, ...]:
+    """The AgentConfig fields an execution model's run refuses when given: the unused ones, and
+    for SAC the options agents' own (what `experiments.reproduce` leaves out of its run)."""
+    return unused_settings(execution) + (OPTIONS_ONLY if execution == "sac" else ())
 
 
 PerOption = float | tuple[float, ...]
@@ -85,12 +96,24 @@ class AgentConfig:
     updates_per_step: int = 1  # gradient steps per option per vectorised env step
     learning_starts: int = 1_000  # transitions an option must hold before it updates
     max_grad_norm: float | None = None
+    # What the option in use is paid (seqsoac_jax.tasks.OPTION_REWARDS): Def. 7's Eq. (3.7), or
+    # an ablation of it; the options agents' alone (SAC's reward is Φ(s') − Φ(s)).
+    option_reward: str = "def7"
 
     def __post_init__(self):
         _check_types(self)
         if self.execution not in EXECUTION_MODELS:
             raise ValueError(
                 f"unknown execution model {self.execution!r}; choose one of {EXECUTION_MODELS}"
+            )
+        if self.option_reward not in OPTION_REWARDS:
+            raise ValueError(
+                f"unknown option_reward {self.option_reward!r}; choose one of {OPTION_REWARDS}"
+            )
+        if self.execution == "sac" and self.option_reward != "def7":
+            raise ValueError(
+                f"option_reward={self.option_reward!r} is the options agents' setting: SAC's "
+                "reward is the potential's change, Φ(s') − Φ(s)"
             )
         if not 0 < self.gamma <= 1:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")

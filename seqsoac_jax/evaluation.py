@@ -25,6 +25,7 @@ strict score over every step, reported beside it.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -164,3 +165,44 @@ def undone(task: SequentialTask, option_names, options, stage_values, next_stage
             }
         out[str(name)] = rows
     return out
+
+
+def reward_ledger(
+    task: SequentialTask, option_names, options, stage_values, next_stage_values
+) -> dict:
+    """Where Def. 7 pays the task's progress, per episode: the subtask rewards R_i (Def. 6) sum
+    to Φ(s') − Φ(s), and Eq. (3.7) pays the option in use its own R_ω and every other
+    subtask's losses, never their gains; so an episode's Def. 7 return (the bonus aside) is
+    `potential_change` − `unpaid`, the gains of subtasks made under another option than their
+    own. `subtasks[i]`: `gains` (Σ max(R_i, 0)) and `losses` (Σ min(R_i, 0)) per episode, and
+    `paid_share`, the share of its gains made under option i (None where it had none). A chain
+    that laps through its options is paid a fraction of its progress but charged every loss, so
+    the motion that both undoes and redoes a subtask costs it on average. Inputs:
+    `Learner.evaluate`'s options [..., T, E] and the stage values of s and s' [..., T, E, N],
+    the time axis third from the end of the stage values; an env's auto-reset inside the
+    trajectory would count its jump as a subtask reward (evaluation episodes have none)."""
+    options = np.asarray(options)
+    sv = jnp.asarray(stage_values, jnp.float32)
+    sv2 = jnp.asarray(next_stage_values, jnp.float32)
+    flat = lambda v: v.reshape(-1, v.shape[-1])  # noqa: E731
+    r = np.asarray(jax.vmap(task.subtask_rewards_from_values)(flat(sv), flat(sv2)), np.float64)
+    r = r.reshape(sv.shape)
+    n = r.shape[-1]
+    own = np.eye(n, dtype=bool)[options]  # [..., N]: subtask i is the option's own
+    episodes = int(np.prod(options.shape)) // options.shape[-2]  # every axis but time
+    gains, losses = np.maximum(r, 0.0), np.minimum(r, 0.0)
+    total_gains = gains.reshape(-1, n).sum(0)
+    paid_gains = np.where(own, gains, 0.0).reshape(-1, n).sum(0)
+    subtasks = {
+        str(name): {
+            "gains": float(total_gains[i] / episodes),
+            "losses": float(losses[..., i].sum() / episodes),
+            "paid_share": float(paid_gains[i] / total_gains[i]) if total_gains[i] > 0 else None,
+        }
+        for i, name in enumerate(option_names)
+    }
+    return {
+        "subtasks": subtasks,
+        "potential_change": float(r.sum() / episodes),
+        "unpaid": float((total_gains - paid_gains).sum() / episodes),
+    }

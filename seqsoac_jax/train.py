@@ -27,7 +27,7 @@ from seqsoac_jax import losses, replay
 from seqsoac_jax.config import AgentConfig, TrainConfig, check_compatible, per_option
 from seqsoac_jax.networks import Networks
 from seqsoac_jax.options import AgentSpec, chain_next, first_option, next_option
-from seqsoac_jax.tasks import count_and_bonus, option_reward_from_subtask_rewards
+from seqsoac_jax.tasks import count_and_bonus, option_reward_by_scheme
 
 ROLES = ("actor", "critic", "termination")
 SHARD_AXIS = "shards"
@@ -296,6 +296,16 @@ class Learner:
                 jax.random.split(key, 5)[0],
             )
 
+    def task_reward(self, nxt, option: jax.Array) -> jax.Array:
+        """A step's reward before the bonus, in training and evaluation alike: SAC's is
+        Φ_task(s') − Φ_task(s) (Chapter 4); the options agents' is the option in use's under
+        `AgentConfig.option_reward` (Def. 7, Eq. 3.7, unless ablated)."""
+        if self.spec.execution == "sac":
+            return nxt.reward
+        return option_reward_by_scheme(
+            nxt.info["subtask_rewards"], option, self.agent.option_reward
+        )
+
     def _store(self, ts: TrainState, key: jax.Array, action: jax.Array, nxt):
         """The rest of `collect` once the envs have stepped to `nxt`: reward, count bonus,
         termination and next option, replay insert, episode statistics."""
@@ -304,10 +314,7 @@ class Learner:
         obs, sv = env_state.obs, env_state.info["stage_values"]
         s2, sv2 = nxt.info["final_obs"], nxt.info["final_stage_values"]
 
-        if self.spec.execution == "sac":
-            task_reward = nxt.reward  # Φ_task(s') - Φ_task(s) (Chapter 4)
-        else:
-            task_reward = option_reward_from_subtask_rewards(nxt.info["subtask_rewards"], option)
+        task_reward = self.task_reward(nxt, option)
         counts, bonus = ts.counts, jnp.zeros_like(task_reward)
         if self.spec.bonus_option is not None:
             visit = option == self.spec.bonus_option
@@ -806,10 +813,7 @@ class Learner:
             return self.act(params, option, obs, sv, k_act, deterministic)
 
         def after(params, target_critic, option, state, nxt, k_term, k_next, k_val):
-            if self.spec.execution == "sac":
-                r = nxt.reward
-            else:
-                r = option_reward_from_subtask_rewards(nxt.info["subtask_rewards"], option)
+            r = self.task_reward(nxt, option)
             s2 = nxt.info["final_obs"]
             beta = self.termination_probs(params, option, s2)
             if greedy_terminations:

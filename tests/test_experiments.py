@@ -11,6 +11,7 @@ import pytest
 from experiments import evaluate, plot, report
 from experiments.common import Args, build, main
 from seqsoac_jax import checkpoint
+from seqsoac_jax.train import Learner
 
 
 def run_main(argv, monkeypatch, defaults=None):
@@ -78,7 +79,19 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch, capsys):
     kept = sorted(os.listdir(os.path.join(run, "checkpoints")))
     assert kept == ["ckpt_00000003", "ckpt_00000004"]  # the newest checkpoint.KEEP
 
+    # The evaluation's program is the video's with or without --video (on the door's contacts
+    # a program that rounds otherwise gives other figures): the same figures either way.
+    recorded = []
+    evaluate_seeds = Learner.evaluate_seeds
+
+    def spy(self, *args, record=False, **kwargs):
+        recorded.append(record)
+        return evaluate_seeds(self, *args, record=record, **kwargs)
+
+    monkeypatch.setattr(Learner, "evaluate_seeds", spy)
+    plain = evaluate.main([run, "--episodes", "2"])
     summary = evaluate.main([run, "--video", "--episodes", "2"])
+    assert recorded == [True, True] and plain == summary
     assert 0.0 <= summary["eval/partition_score"] <= 1.0
     assert summary["eval/partition_version"] == 2  # the definition it was scored by
     assert any(f.startswith("eval_episode.") for f in os.listdir(run))
@@ -93,6 +106,12 @@ def test_train_resume_evaluate_plot(tmp_path, monkeypatch, capsys):
     for name in used:
         assert abs(sum(r["share"] for r in switching[name].values()) - 1.0) < 1e-6
         assert all(0.0 <= r["beta"] <= 1.0 for r in switching[name].values())
+    # Def. 7's ledger accounts for the measured return: the potential's change less the gains
+    # made under another option than their own.
+    ledger = summary["eval/ledger"]
+    assert set(ledger["subtasks"]) == set(switching) and ledger["trained_reward"] == "def7"
+    return_def7 = ledger["potential_change"] - ledger["unpaid"]
+    assert abs(summary["eval/episode_return"] - return_def7) < 1e-3
 
     # The run's record without its checkpoints (as it comes back from a GPU host) evaluates the
     # same networks from RUN/networks; with neither, a clear error.
@@ -391,6 +410,13 @@ def test_reproduce_passes_the_chains_own_settings_to_the_chain_alone():
         ]
     with pytest.raises(SystemExit, match="option-critic has no termination entropy"):
         build("switches", Args(agent="option-critic", override=("kappa=0.1",)))
+    # An ablation of Def. 7 trains both options agents, and SAC (which refuses it) beside them.
+    extra = ["--override", "option_reward='potential'"]
+    assert _for_agent(extra, "option-critic") == extra and _for_agent(extra, "sac") == extra[:1]
+    with pytest.raises(SystemExit, match="SAC's reward is the potential's change"):
+        build("switches", Args(agent="sac", override=("option_reward='own'",)))
+    with pytest.raises(SystemExit, match="unknown option_reward 'total'"):
+        build("switches", Args(override=("option_reward='total'",)))
 
 
 def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
@@ -411,7 +437,8 @@ def test_reproduce_trains_the_agents_side_by_side_and_reports(tmp_path):
     assert "| switches | options-chain | 1 | 80 |" in text and "| switches | sac | 1 | 80 |" in text
     assert "option-critic" not in text.split("| claim")[0]  # the stale run is not reported
     (sac_run,) = out.glob("switches__sac__0__2*")
-    assert json.loads((sac_run / "eval.json").read_text())["eval/switching"] == {}  # no hand-over
+    sac_eval = json.loads((sac_run / "eval.json").read_text())
+    assert sac_eval["eval/switching"] == sac_eval["eval/ledger"] == {}  # no hand-over
     videos = [f for r in out.glob("switches__*__0__2*") for f in os.listdir(r) if "episode" in f]
     assert len(videos) == 2 and all(f.startswith("eval_episode.") for f in videos)
 
@@ -526,3 +553,13 @@ def test_resuming_a_run_that_recorded_an_unused_kappa(tmp_path):
         assert "actor_lr=0.0001" in args.override
         now = {"AgentConfig": {"execution": agent, "kappa": [0.0, 0.0, 0.0], "actor_lr": 1e-4}}
         assert bool(resume_changes(saved, now)) == kept
+
+
+def test_a_run_recorded_before_option_reward_existed_resumes_as_def7():
+    """A config recorded before `AgentConfig.option_reward` lacks it: it trained under Def. 7,
+    so it matches a config of "def7" and no other (checkpoint.ADDED_SINCE)."""
+    old = {"AgentConfig": {"execution": "options-chain", "gamma": 0.98}}
+    now = {"AgentConfig": {**old["AgentConfig"], "option_reward": "def7"}}
+    assert checkpoint.config_differences(old, now) == []
+    ablation = {"AgentConfig": {**old["AgentConfig"], "option_reward": "potential"}}
+    assert checkpoint.config_differences(old, ablation) == ["AgentConfig.option_reward"]

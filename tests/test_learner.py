@@ -16,13 +16,18 @@ from seqsoac_jax.evaluation import (
     option_groups,
     option_use,
     progress,
+    reward_ledger,
     switch_gains,
     switching,
     undone,
 )
 from seqsoac_jax.networks import bernoulli_entropy
 from seqsoac_jax.options import AgentSpec, chain_next, first_option, next_option, option_policy
-from seqsoac_jax.tasks import option_reward_from_subtask_rewards
+from seqsoac_jax.tasks import (
+    OPTION_REWARDS,
+    option_reward_by_scheme,
+    option_reward_from_subtask_rewards,
+)
 from seqsoac_jax.train import Learner
 
 TINY = dict(
@@ -452,25 +457,32 @@ def test_the_share_of_steps_at_the_contact_cap_is_logged():
     assert "physics/contacts_at_cap" not in jax.jit(lr.chunk)(lr.init(jax.random.PRNGKey(0)))[1]
 
 
-def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus():
-    """What the replay holds: each transition's Def. 7 reward for the option that acted, from
-    its own stage values; the bonus on the bonus option's transitions only, ξ / sqrt(N) in the
-    order of its visits; episode returns without the bonus."""
+@pytest.mark.parametrize("scheme", OPTION_REWARDS)
+def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus(scheme):
+    """What the replay holds: each transition's Def. 7 reward for the option that acted (or
+    the ablation's, `option_reward`), from its own stage values; the bonus on the bonus
+    option's transitions only, ξ / sqrt(N) in the order of its visits; episode returns without
+    the bonus."""
     env = CountedSwitches(episode_length=10)
-    agent = AgentConfig(**{**TINY, "learning_starts": 256})  # collect only
+    agent = AgentConfig(**{**TINY, "learning_starts": 256, "option_reward": scheme})
     lr = Learner(env, agent, TrainConfig(num_envs=1, chunk_steps=40))
     ts, metrics = jax.jit(lr.chunk)(lr.init(jax.random.PRNGKey(3)))
     data, size = jax.tree.map(np.asarray, ts.replay.data), np.asarray(ts.replay.size)
     assert size.sum() == 40 and size[1] >= 2  # option 1 acted, more than once
-    episode_return = 0.0
+    episode_return, differs = 0.0, 0.0
     for omega in range(env.num_options):
         n = size[omega]
         fields = jax.vmap(lambda v, v2: transition_fields(env.task, v, v2))
         _, sub, _ = fields(data["stage_values"][omega, :n], data["next_stage_values"][omega, :n])
-        def7 = np.asarray(option_reward_from_subtask_rewards(sub, jnp.full(n, omega)))
+        def7 = np.asarray(option_reward_by_scheme(sub, jnp.full(n, omega), scheme))
+        if scheme == "potential":  # every subtask's change: Φ(s') − Φ(s)
+            np.testing.assert_allclose(def7, np.asarray(sub).sum(-1), atol=1e-6)
         bonus = 10.0 / np.sqrt(np.arange(1, n + 1)) if omega == 1 else np.zeros(n)
         np.testing.assert_allclose(data["reward"][omega, :n], def7 + bonus, rtol=1e-5, atol=1e-5)
         episode_return += def7.sum()
+        plain = option_reward_from_subtask_rewards(sub, jnp.full(n, omega))
+        differs += np.abs(def7 - np.asarray(plain)).sum()
+    assert (differs > 1e-3) == (scheme != "def7")  # the ablations pay these steps otherwise
     assert int(ts.counts.sum()) == size[1]
     # Four episodes of 10 steps ended: their mean return is the Def. 7 rewards' sum over 4.
     np.testing.assert_allclose(metrics["train/episode_return"], episode_return / 4, atol=1e-4)
@@ -577,6 +589,41 @@ def test_switch_gains_and_switching_by_progress(env):
     zero = switching(task, names, np.zeros(5), options, q, critic, beta, sv)
     assert zero[names[4]]["progress_2"]["beta_at_equilibrium"] == 1.0  # V_Ω > Q(s', ω): go
     assert zero[names[0]]["progress_1"]["beta_at_equilibrium"] == 0.0  # V_Ω < Q(s', ω): stay
+
+
+def test_reward_ledger_pays_gains_to_their_own_option_only():
+    """Def. 7's ledger on bring_ball's reach | grasp | place: a step of reach under the grasp
+    option is made but not paid; a loss of reach under place is charged; the return, the
+    Def. 7 rewards summed, is the potential's change less the unpaid gains."""
+    from envs.bring_ball.task import make_task
+
+    task = make_task()
+    names = task.names
+    # One episode (E = 1) of four steps: [reach, grasp gate, place] values at s and s'.
+    sv = np.array([[0.2, 0, 0.1], [0.5, 0, 0.1], [0.6, 0, 0.1], [0.6, 1, 0.1]])
+    sv2 = np.array([[0.5, 0, 0.1], [0.6, 0, 0.1], [0.6, 1, 0.1], [0.4, 1, 0.3]])
+    options = np.array([0, 1, 1, 2])
+    out = reward_ledger(task, names, options[:, None], sv[:, None], sv2[:, None])
+    r = np.asarray(jax.vmap(task.subtask_rewards_from_values)(jnp.asarray(sv), jnp.asarray(sv2)))
+    def7 = np.asarray(option_reward_from_subtask_rewards(jnp.asarray(r), jnp.asarray(options)))
+    np.testing.assert_allclose(out["subtasks"]["reach"]["gains"], 0.3 + 0.1, rtol=1e-6)
+    np.testing.assert_allclose(out["subtasks"]["reach"]["paid_share"], 0.3 / 0.4, rtol=1e-6)
+    np.testing.assert_allclose(out["subtasks"]["reach"]["losses"], -0.2, rtol=1e-6)
+    assert out["subtasks"]["grasp"]["paid_share"] == 1.0 and out["subtasks"]["grasp"]["gains"] > 0
+    assert out["subtasks"]["place"]["paid_share"] == 1.0
+    np.testing.assert_allclose(out["unpaid"], 0.1, rtol=1e-5)
+    np.testing.assert_allclose(out["potential_change"], r.sum(), rtol=1e-6)
+    np.testing.assert_allclose(def7.sum(), r.sum() - out["unpaid"], rtol=1e-5)
+    # Two episodes of the same steps, and two seeds of them ([S, T, E]): per-episode figures
+    # stay the same.
+    both = reward_ledger(
+        task, names, np.stack([options] * 2, 1), np.stack([sv] * 2, 1), np.stack([sv2] * 2, 1)
+    )
+    seeds = reward_ledger(
+        task, names, np.stack([options[:, None]] * 2), np.stack([sv[:, None]] * 2),
+        np.stack([sv2[:, None]] * 2),
+    )  # fmt: skip
+    assert both == out == seeds
 
 
 def test_auto_reset_stays_a_branch_under_vmap(env):

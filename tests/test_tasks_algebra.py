@@ -14,6 +14,7 @@ from seqsoac_jax.tasks import (
     Potential,
     SequentialTask,
     all_option_rewards,
+    option_reward_by_scheme,
     option_reward_from_subtask_rewards,
 )
 
@@ -225,6 +226,20 @@ def test_option_reward_penalises_undoing_others_and_ignores_their_progress():
     # Under option 1 (no own change): only the loss.
     assert float(option_reward_from_subtask_rewards(rewards, 1)) == pytest.approx(-0.2)
     np.testing.assert_allclose(all_option_rewards(rewards), [-0.2, -0.2, 0.1, -0.2, 0.3], atol=1e-7)
+
+
+def test_option_reward_schemes_def7_own_and_potential():
+    """The ablations of Def. 7 (AgentConfig.option_reward): "own" pays R_ω alone, losses of
+    others included in nothing; "potential" pays every subtask's change, Φ(s') − Φ(s), to any
+    option; "def7" is Eq. (3.7). Batched over options, traced."""
+    rewards = jnp.array([-0.2, 0.0, 0.3, 0.0, 0.5])
+    options, batch = jnp.arange(5), jnp.broadcast_to(rewards, (5, 5))  # env e under option e
+    by = jax.jit(option_reward_by_scheme, static_argnums=2)
+    np.testing.assert_allclose(by(batch, options, "def7"), all_option_rewards(rewards), atol=1e-7)
+    np.testing.assert_allclose(by(batch, options, "own"), rewards, atol=1e-7)
+    np.testing.assert_allclose(by(batch, options, "potential"), np.full(5, 0.6), atol=1e-6)
+    with pytest.raises(ValueError, match="unknown option reward scheme 'total'"):
+        option_reward_by_scheme(rewards, 0, "total")
 
 
 def test_option_reward_of_a_real_transition():

@@ -15,14 +15,17 @@ from seqsoac_jax.tasks.exploration import (
 )
 from seqsoac_jax.tasks.potentials import TANH_TOLERANCE_GAIN, tolerance_potential
 from seqsoac_jax.tasks.stages import (
+    OPTION_REWARDS,
     Gate,
     Potential,
     SequentialTask,
     all_option_rewards,
+    option_reward_by_scheme,
     option_reward_from_subtask_rewards,
 )
 
 __all__ = [
+    "OPTION_REWARDS",
     "TANH_TOLERANCE_GAIN",
     "AngleBins",
     "FeatureBins",
@@ -33,6 +36,7 @@ __all__ = [
     "UniformBins",
     "all_option_rewards",
     "count_and_bonus",
+    "option_reward_by_scheme",
     "option_reward_from_subtask_rewards",
     "tolerance_potential",
 ]

@@ -194,12 +194,36 @@ class SequentialTask:
             )
 
 
+def _own_reward(rewards: jax.Array, option: jax.Array | int) -> jax.Array:
+    """R_ω of the option in use: [..., N] subtask rewards and an option index [...]."""
+    option = jnp.asarray(option, jnp.int32)
+    return jnp.take_along_axis(rewards, option[..., None], axis=-1)[..., 0]
+
+
 def option_reward_from_subtask_rewards(rewards: jax.Array, option: jax.Array | int) -> jax.Array:
     """Def. 7 from the subtask rewards [..., N] and an option index [...] (broadcast, traceable)."""
-    option = jnp.asarray(option, jnp.int32)
-    own = jnp.take_along_axis(rewards, option[..., None], axis=-1)[..., 0]
+    own = _own_reward(rewards, option)
     losses = jnp.minimum(rewards, 0.0)
     return own + losses.sum(-1) - jnp.minimum(own, 0.0)
+
+
+# What an option in use is paid (AgentConfig.option_reward): "def7" is Eq. (3.7), the thesis's;
+# "own" is its own subtask's reward alone (Def. 6), the scheme Section 3.3 argues against (an
+# option may undo other subtasks to earn them again); "potential" is every subtask's reward,
+# Φ(s') − Φ(s), paid to whichever option makes it (SAC's reward). The last two are ablations.
+OPTION_REWARDS = ("def7", "own", "potential")
+
+
+def option_reward_by_scheme(rewards: jax.Array, option: jax.Array | int, scheme: str) -> jax.Array:
+    """The reward of the option in use under one of OPTION_REWARDS, from the subtask rewards
+    [..., N] and an option index [...] (broadcast, traceable); `scheme` is static."""
+    if scheme == "def7":
+        return option_reward_from_subtask_rewards(rewards, option)
+    if scheme == "own":
+        return _own_reward(rewards, option)
+    if scheme == "potential":
+        return rewards.sum(-1) + jnp.zeros(jnp.shape(option), rewards.dtype)
+    raise ValueError(f"unknown option reward scheme {scheme!r}; choose one of {OPTION_REWARDS}")
 
 
 def all_option_rewards(rewards: jax.Array) -> jax.Array:
