@@ -140,15 +140,18 @@ def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray
 
 
 def smooth(y: np.ndarray, k: int) -> np.ndarray:
-    """Running mean over the last k finite points along the last axis (NaNs skipped)."""
+    """Running mean over the last k finite points along the last axis; NaN points (chunks in
+    which no episode ended) stay NaN, so a run whose episodes end every few chunks is averaged
+    over its last k logged episodes rather than over k chunks, most of them empty."""
     if k <= 1:
         return y
-    out = np.full_like(y, np.nan)
-    for i in range(y.shape[-1]):
-        win = y[..., max(0, i - k + 1) : i + 1]
-        with warnings.catch_warnings():  # an all-NaN window (no finished episode) stays NaN
-            warnings.simplefilter("ignore", RuntimeWarning)
-            out[..., i] = np.nanmean(win, axis=-1)
+    out = np.full(y.shape, np.nan)
+    rows, outs = y.reshape(-1, y.shape[-1]), out.reshape(-1, y.shape[-1])
+    for row, o in zip(rows, outs, strict=True):
+        idx = np.flatnonzero(np.isfinite(row))
+        sums = np.concatenate([[0.0], np.cumsum(row[idx], dtype=np.float64)])
+        lo = np.maximum(np.arange(len(idx)) - k + 1, 0)
+        o[idx] = (sums[1:] - sums[lo]) / (np.arange(1, len(idx) + 1) - lo)
     return out
 
 
@@ -173,10 +176,13 @@ def plot_curves(data, ylabel: str, title: str, path: str, smoothing: int, hline=
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 mean, std = np.nanmean(vals, 0), np.nanstd(vals, 0)
-            # A curve of one logged episode is a point, which a line alone does not draw.
-            alone = np.isfinite(mean).sum() < 2
-            ax.plot(steps, mean, label=agent, marker="o" if alone else None)
-            ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+            # The line joins the chunks in which episodes ended (the others are NaN); a curve
+            # of one logged episode is a point, which a line alone does not draw.
+            logged = np.isfinite(mean)
+            alone = logged.sum() < 2
+            x, m, d = steps[logged], mean[logged], std[logged]
+            ax.plot(x, m, label=agent, marker="o" if alone else None)
+            ax.fill_between(x, m - d, m + d, alpha=0.25)
             for s, m, d in zip(steps, mean, std, strict=True):
                 w.writerow([agent, int(s), f"{m:.6g}", f"{d:.6g}", vals.shape[0]])
     if not any(np.isfinite(vals).any() for _, vals in data.values()):
@@ -257,7 +263,12 @@ def main(argv=None):
     p = argparse.ArgumentParser(description="The thesis's figures from run folders.")
     p.add_argument("runs", nargs="+")
     p.add_argument("--out", default=None, help="output folder (default: <first run>/figures)")
-    p.add_argument("--smoothing", type=int, default=5, help="running-mean window in chunks")
+    p.add_argument(
+        "--smoothing",
+        type=int,
+        default=5,
+        help="running-mean window in logged points (chunks in which episodes ended)",
+    )
     a = p.parse_args(argv)
     runs = load_runs(a.runs)
     envs_given = sorted({r["env"] for r in runs})
