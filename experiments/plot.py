@@ -140,9 +140,11 @@ def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray
 
 
 def smooth(y: np.ndarray, k: int) -> np.ndarray:
-    """Running mean over the last k finite points along the last axis; NaN points (chunks in
-    which no episode ended) stay NaN, so a run whose episodes end every few chunks is averaged
-    over its last k logged episodes rather than over k chunks, most of them empty."""
+    """Running mean over the last k finite points along the last axis; non-finite points (NaN:
+    chunks in which no episode ended) stay NaN, so a run whose episodes end every few chunks is
+    averaged over its last k logged episodes rather than over k chunks, most of them empty. The
+    mean over seeds then takes the seeds logged in a chunk: all of them, as episodes end in step
+    (every episode runs its time limit)."""
     if k <= 1:
         return y
     out = np.full(y.shape, np.nan)

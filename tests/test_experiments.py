@@ -1,13 +1,11 @@
 """The experiment commands end to end on the toy task: train, resume, evaluate with video, plot."""
 
-import csv
 import glob
 import json
 import os
 import shutil
 import sys
 
-import numpy as np
 import pytest
 
 from experiments import evaluate, plot, report
@@ -565,24 +563,3 @@ def test_a_run_recorded_before_option_reward_existed_resumes_as_def7():
     assert checkpoint.config_differences(old, now) == []
     ablation = {"AgentConfig": {**old["AgentConfig"], "option_reward": "potential"}}
     assert checkpoint.config_differences(old, ablation) == ["AgentConfig.option_reward"]
-
-
-def test_plot_smooths_over_logged_episodes_and_joins_them(tmp_path):
-    """On a run whose episodes end every few chunks, the curve is the running mean of its last k
-    logged episodes, drawn through them: the chunks without one stay NaN rather than becoming
-    plateaus of a k-chunk window, and the last logged episode counts in full."""
-    nan = float("nan")
-    y = np.array(
-        [[nan, 10.0, nan, nan, 20.0, nan, nan, 60.0], [nan, 0.0, nan, nan, 0.0, nan, nan, 30.0]]
-    )
-    s = plot.smooth(y, 2)
-    np.testing.assert_allclose(s[0], [nan, 10.0, nan, nan, 15.0, nan, nan, 40.0])
-    np.testing.assert_allclose(s[1], [nan, 0.0, nan, nan, 0.0, nan, nan, 15.0])
-    assert plot.smooth(y, 1) is y
-    steps = np.arange(1, 9) * 100.0
-    path = str(tmp_path / "curve")
-    plot.plot_curves({"chain": (steps, y)}, "max potential", "t", path, smoothing=2)
-    with open(path + ".csv") as f:
-        rows = list(csv.DictReader(f))
-    assert [r["mean"] for r in rows] == ["nan", "5", "nan", "nan", "7.5", "nan", "nan", "27.5"]
-    assert os.path.getsize(path + ".png") > 0

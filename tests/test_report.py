@@ -1,9 +1,12 @@
 """experiments.report: the Chapter 4 table and claim verdicts from (synthetic) runs."""
 
+import csv
+
+import matplotlib.axes
 import numpy as np
 import pytest
 
-from experiments import report
+from experiments import plot, report
 from seqsoac_jax.config import EXECUTION_MODELS
 
 
@@ -317,3 +320,33 @@ def test_bring_balls_sample_efficiency_claim():
     assert verdict(12, 4, 6)[0] == "not reproduced"  # the chain ran 12,000 > 1.25 x 7,000
     v, evidence = verdict(12, 4, 10)  # the chain never got there, in a run too short to tell
     assert v == "undetermined" and "chain never" in evidence
+
+
+def test_plot_smooths_over_logged_episodes_and_joins_them(tmp_path, monkeypatch):
+    """On a run whose episodes end every few chunks, a curve's point is the running mean of a
+    seed's last k logged episodes, and the line is drawn through those points: the chunks
+    without an episode stay NaN rather than becoming plateaus of a k-chunk window, and the last
+    logged episode is drawn and counted."""
+    nan = float("nan")
+    y = np.array(
+        [[nan, 10.0, nan, nan, 20.0, nan, nan, 60.0], [nan, 0.0, nan, nan, 0.0, nan, nan, 30.0]]
+    )
+    s = plot.smooth(y, 2)
+    np.testing.assert_allclose(s[0], [nan, 10.0, nan, nan, 15.0, nan, nan, 40.0])
+    np.testing.assert_allclose(s[1], [nan, 0.0, nan, nan, 0.0, nan, nan, 15.0])
+    assert plot.smooth(y, 1) is y
+    drawn = []
+    original = matplotlib.axes.Axes.plot
+
+    def record(self, *args, **kwargs):
+        drawn.append((list(args[0]), list(args[1])))
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot", record)
+    steps = np.arange(1, 9) * 100.0
+    path = str(tmp_path / "curve")
+    plot.plot_curves({"chain": (steps, y)}, "max potential", "t", path, smoothing=2)
+    assert drawn == [([200.0, 500.0, 800.0], [5.0, 7.5, 27.5])]
+    with open(path + ".csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["mean"] for r in rows] == ["nan", "5", "nan", "nan", "7.5", "nan", "nan", "27.5"]
