@@ -474,14 +474,14 @@ def test_stored_rewards_are_def7_of_the_acting_option_plus_its_bonus(scheme):
         n = size[omega]
         fields = jax.vmap(lambda v, v2: transition_fields(env.task, v, v2))
         _, sub, _ = fields(data["stage_values"][omega, :n], data["next_stage_values"][omega, :n])
-        def7 = np.asarray(option_reward_by_scheme(sub, jnp.full(n, omega), scheme))
+        paid = np.asarray(option_reward_by_scheme(sub, jnp.full(n, omega), scheme))
         if scheme == "potential":  # every subtask's change: Φ(s') − Φ(s)
-            np.testing.assert_allclose(def7, np.asarray(sub).sum(-1), atol=1e-6)
+            np.testing.assert_allclose(paid, np.asarray(sub).sum(-1), atol=1e-6)
         bonus = 10.0 / np.sqrt(np.arange(1, n + 1)) if omega == 1 else np.zeros(n)
-        np.testing.assert_allclose(data["reward"][omega, :n], def7 + bonus, rtol=1e-5, atol=1e-5)
-        episode_return += def7.sum()
+        np.testing.assert_allclose(data["reward"][omega, :n], paid + bonus, rtol=1e-5, atol=1e-5)
+        episode_return += paid.sum()
         plain = option_reward_from_subtask_rewards(sub, jnp.full(n, omega))
-        differs += np.abs(def7 - np.asarray(plain)).sum()
+        differs += np.abs(paid - np.asarray(plain)).sum()
     assert (differs > 1e-3) == (scheme != "def7")  # the ablations pay these steps otherwise
     assert int(ts.counts.sum()) == size[1]
     # Four episodes of 10 steps ended: their mean return is the Def. 7 rewards' sum over 4.
