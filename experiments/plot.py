@@ -68,6 +68,7 @@ def load_run(run_dir: str) -> dict:
         "overrides": {**run_cfg.get("agent_overrides", {}), **run_cfg.get("env_overrides", {})},
         "env": run_cfg.get("env", "?"),
         "physics": run_cfg.get("physics"),
+        "option_reward": config["AgentConfig"].get("option_reward", "def7"),
         "rows": rows,
         "eval": evaluation,
         "eval_summary": summary,
@@ -96,6 +97,16 @@ def label_groups(runs: list[dict]) -> dict[str, dict]:
             own = {k: v for k, v in run["overrides"].items() if k not in shared}
             run["group"], run["shared"] = run_group(run["agent"], own), shared
     return shared_by_env(runs)
+
+
+def return_axis_label(runs: list[dict]) -> str:
+    """The return axis names what the options were paid: Def. 7 (Eq. 3.7), an ablation's scheme
+    (`option_reward`), or each run's own where the runs differ, whose returns are then not
+    comparable with one another."""
+    schemes = sorted({r.get("option_reward", "def7") for r in runs})
+    if len(schemes) > 1:
+        return "episode return (each run's option_reward)"
+    return "episode return (Def. 7)" if schemes == ["def7"] else f"episode return ({schemes[0]})"
 
 
 def shared_by_env(runs: list[dict]) -> dict[str, dict]:
@@ -302,7 +313,7 @@ def main(argv=None):
     if options_runs:
         plot_curves(
             curves(options_runs, "train/episode_return"),
-            "episode return (Def. 7)",
+            return_axis_label(options_runs),
             f"{setting}: return of the options agents",
             os.path.join(out, "episode_return"),
             a.smoothing,

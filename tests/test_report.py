@@ -350,3 +350,12 @@ def test_plot_smooths_over_logged_episodes_and_joins_them(tmp_path, monkeypatch)
     with open(path + ".csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["mean"] for r in rows] == ["nan", "5", "nan", "nan", "7.5", "nan", "nan", "27.5"]
+
+
+def test_the_return_axis_names_the_option_reward_its_runs_were_paid():
+    """Returns under Def. 7 and under an ablation's scheme are different quantities: the axis
+    names the one scheme, or says each run is its own where they differ."""
+    def7, potential = {"option_reward": "def7"}, {"option_reward": "potential"}
+    assert plot.return_axis_label([def7, def7]) == "episode return (Def. 7)"
+    assert plot.return_axis_label([potential]) == "episode return (potential)"
+    assert plot.return_axis_label([def7, potential]) == "episode return (each run's option_reward)"
