@@ -257,7 +257,8 @@ long)
   # LOGDIR/long_ENV.tgz after every call, its networks in LOGDIR/networks_RUN.tgz
   # (`experiments.evaluate` runs on them elsewhere: video, other physics).
   # LONG_ENV (bring_ball), LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings
-  # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`). A call can last LONG_LIMIT_S + 60 s
+  # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`); a folder keeps one run's settings, and
+  # a call with other LONG_ARGS is refused there (give it a LONG_DIR of its own). A call can last LONG_LIMIT_S + 60 s
   # (the Ctrl-C's grace before the kill) and the archives' packing after that: give the
   # invocation LONG_LIMIT_S + 90 s or more, or it is cut before the archives are written.
   # The door's compile took 73-98 s on one H100: at LONG_LIMIT_S - LONG_SLOT_S of 110 s or
@@ -265,13 +266,22 @@ long)
   # or more (with LONG_LAST=1 the limit is 2 x LONG_EVAL_S shorter: count that too).
   env=${LONG_ENV:-bring_ball}
   dir=${LONG_DIR:-runs/long}/${env}__${LONG_AGENT:-options-chain}
+  args=${LONG_ARGS:---preset gpu $CHAPTER4_RUN}
   where=(--out "$dir")
   found=$(ls -d "$dir"/*/checkpoints/*/ 2>/dev/null | head -1)
   if [ -n "$found" ]; then
+    # A resume takes the run's own settings, so a call with other LONG_ARGS would go on with
+    # the run found there, not the one asked for: refused (the folder records its settings).
+    if [ -f "$dir/long_args" ] && [ "$(cat "$dir/long_args")" != "$args" ]; then
+      echo "long: $dir holds a run of other settings ($(cat "$dir/long_args")), not" \
+        "LONG_ARGS=$args: give another LONG_DIR or remove it" >&2
+      exit 2
+    fi
     where=(--resume "${found%/checkpoints/*}")
   elif [ -d "$dir" ]; then
     rm -rf "$dir"  # a start that died before its first checkpoint: start again
   fi
+  mkdir -p "$dir" && printf '%s' "$args" > "$dir/long_args"
   # The env's reference physics (checked after training) and its default (what it trains under
   # without --physics: experiments/<env>.py); a run trained under its reference is not checked.
   case $env in
@@ -279,7 +289,6 @@ long)
   door) check=thesis trained=fast ;;
   *) check= trained= ;;
   esac
-  args=${LONG_ARGS:---preset gpu $CHAPTER4_RUN}
   given=' --physics ([^ ]+) '
   [[ " $args " =~ $given ]] && trained=${BASH_REMATCH[1]}
   [ "$trained" = "$check" ] && check=

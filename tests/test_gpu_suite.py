@@ -61,7 +61,8 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
             cwd=os.path.dirname(os.path.dirname(SUITE)),
             capture_output=True,
         )
-        runs = os.listdir(tmp_path / "kept" / "switches__options-chain")
+        kept = tmp_path / "kept" / "switches__options-chain"
+        runs = [p.name for p in kept.iterdir() if p.is_dir()]
         assert len(runs) == 1 and runs[0].startswith("switches__")  # the same run, resumed
         with tarfile.open(logs / "long_switches.tgz") as tar:
             names = tar.getnames()
@@ -78,6 +79,17 @@ def test_long_group_resumes_one_run_over_calls(tmp_path):
     assert first[-1]["perf/train_s"] >= 2.0 and second[-1]["perf/train_s"] >= 4.0
     assert second[: len(first)] == first  # call 2 went on from call 1's last chunk
     assert len(second) > len(first)
+    # A call of other settings would resume this run under its own: refused, nothing trained.
+    other = dict(env, LONG_CALL="3", LONG_ARGS=env["LONG_ARGS"] + " --override option_reward=own")
+    refused = subprocess.run(
+        ["bash", SUITE, "long", str(tmp_path / "logs3")],
+        env=other,
+        cwd=os.path.dirname(os.path.dirname(SUITE)),
+        capture_output=True,
+        text=True,
+    )
+    assert refused.returncode == 2 and "holds a run of other settings" in refused.stderr
+    assert [p.name for p in kept.iterdir() if p.is_dir()] == runs
 
 
 def test_long_group_fits_one_slot(tmp_path):
