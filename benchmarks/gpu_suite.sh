@@ -258,9 +258,10 @@ long)
   # (`experiments.evaluate` runs on them elsewhere: video, other physics).
   # LONG_ENV (bring_ball), LONG_AGENT (options-chain); LONG_ARGS replaces the run's settings
   # (the `gpu` preset and CHAPTER4_RUN, as `reproduce`); a folder keeps one run's settings, and
-  # a call with other LONG_ARGS is refused there (give it a LONG_DIR of its own). A call can last LONG_LIMIT_S + 60 s
-  # (the Ctrl-C's grace before the kill) and the archives' packing after that: give the
-  # invocation LONG_LIMIT_S + 90 s or more, or it is cut before the archives are written.
+  # a call with other LONG_ARGS is refused there (give it a LONG_DIR of its own). A call can
+  # last LONG_LIMIT_S + 60 s (the Ctrl-C's grace before the kill) and the archives' packing
+  # after that: give the invocation LONG_LIMIT_S + 90 s or more, or it is cut before the
+  # archives are written.
   # The door's compile took 73-98 s on one H100: at LONG_LIMIT_S - LONG_SLOT_S of 110 s or
   # less the limit, not --time-limit, stops its training (and its evaluation); give it 120 s
   # or more (with LONG_LAST=1 the limit is 2 x LONG_EVAL_S shorter: count that too).
