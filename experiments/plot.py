@@ -103,7 +103,7 @@ def return_axis_label(runs: list[dict]) -> str:
     """The return axis names what the options were paid: Def. 7 (Eq. 3.7), an ablation's scheme
     (`option_reward`), or each run's own where the runs differ, whose returns are then not
     comparable with one another."""
-    schemes = sorted({r.get("option_reward", "def7") for r in runs})
+    schemes = sorted({r["option_reward"] for r in runs})  # load_run defaults older configs
     if len(schemes) > 1:
         return "episode return (each run's option_reward)"
     return "episode return (Def. 7)" if schemes == ["def7"] else f"episode return ({schemes[0]})"
