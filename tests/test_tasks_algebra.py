@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from seqsoac_jax.tasks import (
+    OPTION_REWARDS,
     Gate,
     Potential,
     SequentialTask,
@@ -55,24 +56,29 @@ def def6_program(kinds, i, f, f_next):
     return g_next - g
 
 
-@st.composite
-def spec_and_states(draw):
-    n = draw(st.integers(1, 8))
+def draw_kinds(draw) -> str:
+    """A spec of 1 to 8 stages, no two gates in a row."""
     kinds = []
-    for _ in range(n):
+    for _ in range(draw(st.integers(1, 8))):
         can_gate = not kinds or kinds[-1] != "g"
         kinds.append(draw(st.sampled_from("pg" if can_gate else "p")))
-    kinds = "".join(kinds)
+    return "".join(kinds)
 
-    def values():
-        return [
-            float(draw(st.integers(0, 1)))
-            if k == "g"
-            else draw(st.floats(0.0625, 100.0, allow_nan=False, width=32))
-            for k in kinds
-        ]
 
-    return kinds, values(), values()
+def draw_values(draw, kinds: str) -> list[float]:
+    """A state of the spec's stage values: gates 0 or 1, potentials positive."""
+    return [
+        float(draw(st.integers(0, 1)))
+        if k == "g"
+        else draw(st.floats(0.0625, 100.0, allow_nan=False, width=32))
+        for k in kinds
+    ]
+
+
+@st.composite
+def spec_and_states(draw):
+    kinds = draw_kinds(draw)
+    return kinds, draw_values(draw, kinds), draw_values(draw, kinds)
 
 
 @settings(max_examples=300, deadline=None)
@@ -240,6 +246,58 @@ def test_option_reward_schemes_def7_own_and_potential():
     np.testing.assert_allclose(by(batch, options, "potential"), np.full(5, 0.6), atol=1e-6)
     with pytest.raises(ValueError, match="unknown option reward scheme 'total'"):
         option_reward_by_scheme(rewards, 0, "total")
+
+
+@st.composite
+def spec_and_trajectory(draw):
+    """A spec, a trajectory of 2 to 7 states of its stage values (half of them closed into a
+    cycle by their first state again) and the option in use at each of its steps."""
+    kinds = draw_kinds(draw)
+    states = [draw_values(draw, kinds) for _ in range(draw(st.integers(2, 7)))]
+    if draw(st.booleans()):
+        states.append(states[0])
+    options = [draw(st.integers(0, len(kinds) - 1)) for _ in states[1:]]
+    return kinds, states, options
+
+
+@settings(max_examples=150, deadline=None)
+@given(spec_and_trajectory())
+def test_def7_pays_at_most_the_progress_so_no_reward_cycle(case):
+    """Section 3.3's reason for Def. 7: it charges every subtask's loss and pays only the option
+    in use its own gains, so over any trajectory, however the options share its steps, the
+    undiscounted Def. 7 return is at most Φ(s_T) − Φ(s_0), what `potential` pays; a trajectory
+    back at its start earns at most 0. `own` charges none of the others' losses, so it has no
+    such bound (the cycle below)."""
+    kinds, states, options = case
+    task = vector_task(kinds)
+    s = jnp.array(states, jnp.float32)
+    rewards = jax.vmap(task.subtask_rewards)(s[:-1], s[1:])  # [T, N]
+    omega = jnp.array(options)
+    ret = {k: float(option_reward_by_scheme(rewards, omega, k).sum()) for k in ("def7", "own")}
+    progress = float(task.potential(s[-1]) - task.potential(s[0]))
+    scale = max(1.0, float(jnp.abs(rewards).sum()), *(abs(def5_program(kinds, f)) for f in states))
+    assert ret["def7"] <= progress + 1e-5 * scale
+    np.testing.assert_allclose(
+        float(option_reward_by_scheme(rewards, omega, "potential").sum()),
+        progress,
+        atol=1e-5 * scale,
+    )
+    # Def. 7 is `own` less the others' losses.
+    assert ret["def7"] <= ret["own"] + 1e-5 * scale
+
+
+def test_own_pays_the_cycle_of_one_option_undoing_what_another_redoes():
+    """The door's grasp cycle (experiments/RESULTS.md, the `own` arm): reach lets go of the
+    handle (the grasp gate closes), grasp takes it again. Back where it started, `own` has paid
+    the regrasp, Φ_pull, and charged nothing; Def. 7 charges the release to reach and pays the
+    regrasp to grasp, 0 in all; `potential` pays the cycle's progress, 0."""
+    task = vector_task("pgp")  # reach, grasp gate, pull
+    held, let_go = [0.9, 1.0, 60.0], [0.9, 0.0, 60.0]
+    s = jnp.array([held, let_go, held], jnp.float32)
+    rewards = jax.vmap(task.subtask_rewards)(s[:-1], s[1:])
+    omega = jnp.array([0, 1])  # reach releases, grasp regrasps
+    paid = {k: float(option_reward_by_scheme(rewards, omega, k).sum()) for k in OPTION_REWARDS}
+    assert paid == pytest.approx({"def7": 0.0, "own": 60.0, "potential": 0.0}, abs=1e-4)
 
 
 def test_option_reward_of_a_real_transition():
