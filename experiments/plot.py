@@ -22,6 +22,7 @@ import csv
 import json
 import os
 import re
+import sys
 import textwrap
 import warnings
 from collections import defaultdict
@@ -128,7 +129,38 @@ def load_runs(run_dirs: list[str]) -> list[dict]:
     if not runs:
         raise SystemExit("error: none of the runs has logged a chunk")
     label_groups(runs)
+    check_pooled(runs)
     return runs
+
+
+def check_pooled(runs: list[dict]) -> None:
+    """Runs of one group (`label_groups`: same env, agent and overrides) pool their seeds into
+    one curve, chunk by chunk (`curves`): a clear error where their chunks end at other env
+    steps (another num_envs or chunk_steps), since chunk k would mix two points of training;
+    a note where one run is longer, since the pool ends where its shortest run does."""
+    by_group = defaultdict(list)
+    for run in runs:
+        by_group[run["env"], run["group"]].append(run)
+    for (env, group), members in by_group.items():
+        if len(members) < 2:
+            continue
+        steps = [[r["env_steps"] for r in run["rows"]] for run in members]
+        t = min(len(s) for s in steps)
+        for run, s in zip(members[1:], steps[1:], strict=True):
+            if s[:t] != steps[0][:t]:
+                raise SystemExit(
+                    f"error: {env} / {group} pools runs whose chunks end at other env steps "
+                    f"({members[0]['dir']}: {steps[0][:2]}..., {run['dir']}: {s[:2]}...): "
+                    "pool only runs of one num_envs and chunk_steps, or give them other overrides"
+                )
+        if any(len(s) != t for s in steps):
+            ends = zip(members, steps, strict=True)
+            lengths = ", ".join(f"{run['dir']}: {s[-1]:,}" for run, s in ends)
+            print(
+                f"note: {env} / {group} pools {len(members)} runs of unequal length ({lengths} "
+                f"env steps); its curves and table end at the shortest, {steps[0][t - 1]:,}",
+                file=sys.stderr,
+            )
 
 
 def curves(runs: list[dict], key: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:

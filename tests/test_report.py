@@ -251,6 +251,36 @@ def test_runs_without_a_logged_chunk_are_skipped(tmp_path, capsys):
         load_runs([str(tmp_path)])
 
 
+def test_pooled_runs_must_share_their_chunks_and_a_shorter_one_is_named(tmp_path, capsys):
+    """Two runs of one group pool their seeds chunk by chunk: with other chunk sizes that would
+    mix two points of training (an error naming both), and with one run longer the pool ends at
+    the shorter (a note, as a short run and a long one of one setting were once pooled)."""
+    import json
+
+    from experiments.plot import curves, load_runs
+
+    config = {"AgentConfig": {"execution": "sac"}, "Run": {"env": "door", "physics": "fast"}}
+
+    def folder(name, steps):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.json").write_text(json.dumps(config))
+        rows = [{"env_steps": s, "k/per_seed": [float(s)]} for s in steps]
+        (tmp_path / name / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        return str(tmp_path / name)
+
+    short, long = folder("short", [10, 20]), folder("long", [10, 20, 30])
+    runs = load_runs([long, short])
+    note = capsys.readouterr().err
+    assert "door / sac pools 2 runs of unequal length" in note and "the shortest, 20" in note
+    steps, vals = curves(runs, "k")["sac"]
+    assert steps.tolist() == [10, 20] and vals.shape == (2, 2)
+    load_runs([long, folder("again", [10, 20, 30])])
+    assert capsys.readouterr().err == ""  # equal runs pool without a note
+    other = folder("other", [15, 30])
+    with pytest.raises(SystemExit, match=r"chunks end at other env steps .*other: \[15, 30\]"):
+        load_runs([long, other])
+
+
 def test_a_greedy_terminations_evaluation_is_no_physics_check(tmp_path):
     """`experiments.evaluate --terminations greedy` writes eval*_greedy-terminations.json: the
     report's physics checks read the other eval_*.json files and leave it out."""
