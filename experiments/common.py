@@ -709,7 +709,7 @@ def save_evaluation(
 ) -> None:
     """eval<suffix>.json (the summary) and eval<suffix>.npz (the trajectories [S, T, E, ...] for
     the figures); the suffix names another physics config than the run's (`_fidelity`), and
-    greedy terminations (`_greedy-terminations`, experiments.evaluate)."""
+    an analysis of the terminations (`_greedy-terminations`, experiments.evaluate)."""
     with open(os.path.join(run_dir, f"eval{suffix}.json"), "w") as f:
         json.dump(summary, f, indent=2)
     np.savez_compressed(
@@ -738,14 +738,14 @@ def evaluate_run(
     num_episodes: int,
     key,
     record: bool = False,
-    greedy_terminations: bool = False,
+    terminations: str = "sampled",
 ):
     """(summary, trajectories) of a deterministic evaluation of every seed: max potential,
     return, option use, why the options hand over where they do (`eval/switching`) and where
     Def. 7 pays the progress (`eval/ledger`). The networks are a run's [devices, seeds, ...]
     (the same on every device). With `record`, the trajectories hold seed 0's first episode's
-    env data too (`data`, for `write_video`). `greedy_terminations`: terminate where β > 0.5
-    instead of sampling (`Learner.evaluate`).
+    env data too (`data`, for `write_video`). `terminations`: "sampled" as in training, or an
+    analysis of them (`seqsoac_jax.evaluation.EVAL_TERMINATIONS`, `Learner.evaluate`).
 
     The episode is recorded either way, and dropped without `record`: the program that records
     it rounds differently from one that does not, and on the door's contacts a difference of
@@ -755,7 +755,7 @@ def evaluate_run(
     params, target_critic = jax.tree.map(lambda x: x[0], (params, target_critic))
     ev = jax.jit(
         lambda p, t, k: learner.evaluate_seeds(
-            p, t, k, num_episodes, record=True, greedy_terminations=greedy_terminations
+            p, t, k, num_episodes, record=True, terminations=terminations
         )
     )
     traj = jax.device_get(ev(params, target_critic, key))
@@ -824,7 +824,7 @@ def evaluate_run(
         "eval/partition_score": partition("partitioned"),
         "eval/partition_score_whole_episode": partition("partitioned_whole"),
         "eval/partition_version": PARTITION_VERSION,
-        "eval/terminations": "greedy" if greedy_terminations else "sampled",
+        "eval/terminations": terminations,
         "eval/on_task_share": float(np.mean([u["on_task"].mean() for u in per_seed_use])),
         "eval/on_task_share/per_seed": [float(u["on_task"].mean()) for u in per_seed_use],
         "eval/switching": switch,

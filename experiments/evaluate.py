@@ -4,7 +4,7 @@ Rebuilds the env and learner from the run's `config.json`, restores the last che
 networks (or, in a run folder that came back without its checkpoints, the networks saved beside
 them: RUN/networks, seqsoac_jax/checkpoint.py), runs
 deterministic evaluation episodes (mean actions, greedy π_Ω, Bernoulli terminations unless
-`--terminations greedy`) for every
+`--terminations` names an analysis) for every
 seed, and writes `eval.json` / `eval.npz` (max task potential, return, partition score, option
 use) and, with `--video`, an option-annotated video of seed 0's first episode.
 
@@ -14,9 +14,12 @@ fit for training only if what it trains still works under the reference physics.
 `eval_<NAME>.json` / `.npz` (and `eval_episode_<NAME>`), next to the run's own `eval.json`.
 
 `--terminations greedy` terminates an option exactly where β > 0.5, with the sampling noise taken
-out: where the terminations point. It is an analysis, not the learned behaviour; its files carry
-`_greedy-terminations` after the physics suffix, and `experiments.plot` / `.report` leave them
-out of the physics checks.
+out: where the terminations point. `--terminations last-holds` (the options chain) samples them,
+but keeps the chain's last option while its gates are open (the door's pull with the handle
+grasped), so the chain cannot wrap back to its first option and undo the hand-over: what its
+actors do once the terminations hold. Both are analyses, not the learned behaviour; their files
+carry `_<MODE>-terminations` after the physics suffix, and `experiments.plot` / `.report` leave
+them out of the physics checks.
 The env is rebuilt with the run's `--env-override` fields (`Run.env_overrides` of its config).
 """
 
@@ -32,6 +35,7 @@ import numpy as np
 import envs
 from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import AgentConfig, TrainConfig
+from seqsoac_jax.evaluation import EVAL_TERMINATIONS
 
 
 def _tuples(d: dict) -> dict:
@@ -142,10 +146,11 @@ def main(argv=None):
     )
     p.add_argument(
         "--terminations",
-        choices=("sampled", "greedy"),
+        choices=EVAL_TERMINATIONS,
         default="sampled",
         help="sampled: Bernoulli(β), as in training (Algorithm 4); greedy: terminate where "
-        "β > 0.5; writes eval*_greedy-terminations.*",
+        "β > 0.5; last-holds: the chain's last option does not end while its gates are open; "
+        "the last two write eval*_<MODE>-terminations.*",
     )
     p.add_argument(
         "--compile-cache",
@@ -177,9 +182,9 @@ def main(argv=None):
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     own_physics = physics == run["physics"]
-    greedy = a.terminations == "greedy"
+    analysis = a.terminations != "sampled"
     suffix = ("" if own_physics else physics_suffix(physics)) + (
-        "_greedy-terminations" if greedy else ""
+        f"_{a.terminations}-terminations" if analysis else ""
     )
     learner = Learner(env, agent, train, num_shards=run.get("devices", 1))
     # The checkpoint holds the env states of the run's own physics (their contact arrays differ
@@ -197,7 +202,7 @@ def main(argv=None):
     episodes = a.episodes or train.eval_episodes
     key = jax.random.PRNGKey(a.seed)
     summary, traj = evaluate_run(
-        learner, params, target_critic, episodes, key, a.video, greedy_terminations=greedy
+        learner, params, target_critic, episodes, key, a.video, terminations=a.terminations
     )
     summary["checkpoint_chunk"] = chunk
     summary["eval/physics"] = physics

@@ -57,7 +57,7 @@ def load_run(run_dir: str) -> dict:
         if name.startswith("eval_") and name.endswith(".json"):
             with open(os.path.join(run_dir, name)) as f:
                 summary_other = json.load(f)
-            if summary_other.get("eval/terminations") == "greedy":
+            if summary_other.get("eval/terminations", "sampled") != "sampled":
                 continue  # an analysis of the terminations (experiments.evaluate), no physics check
             physics = summary_other.get("eval/physics") or name[len("eval_") : -len(".json")]
             other[physics] = summary_other

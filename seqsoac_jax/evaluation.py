@@ -33,6 +33,14 @@ from seqsoac_jax.options import chain_next, option_policy
 from seqsoac_jax.tasks import SequentialTask
 
 MAX_TOLERANCE = 1e-3  # "at the maximum": within 0.1 % of it
+# How evaluation episodes end options (`seqsoac_jax.train.Learner.evaluate`): "sampled" draws
+# Bernoulli(β), as training does (Algorithm 4, line 5): the learned behaviour. The others are
+# analyses: "greedy" ends an option exactly where β > 0.5 (where the terminations point);
+# "last-holds" samples, but the options chain's last option never ends while its group's gates
+# are open, so the chain does not wrap back to its first option from a finished hand-over (what
+# it would do with the last option's β near 0 there, as the thesis's clean option use has it).
+EVAL_TERMINATIONS = ("sampled", "greedy", "last-holds")
+
 # The partition score's definition, recorded beside it: 1 counted only the options behind the
 # progress (before 2026-12-21); 2 also those ahead of it. Scores of two definitions never compare.
 PARTITION_VERSION = 2

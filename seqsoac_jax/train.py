@@ -25,6 +25,7 @@ from envs.base import Env
 from envs.wrappers import BatchedEnv
 from seqsoac_jax import losses, replay
 from seqsoac_jax.config import AgentConfig, TrainConfig, check_compatible, per_option
+from seqsoac_jax.evaluation import EVAL_TERMINATIONS, option_groups, progress
 from seqsoac_jax.networks import Networks
 from seqsoac_jax.options import AgentSpec, chain_next, first_option, next_option
 from seqsoac_jax.tasks import count_and_bonus, option_reward_by_scheme
@@ -305,6 +306,14 @@ class Learner:
         return option_reward_by_scheme(
             nxt.info["subtask_rewards"], option, self.agent.option_reward
         )
+
+    def last_option_holds(self, option: jax.Array, stage_values: jax.Array) -> jax.Array:
+        """Where evaluation's "last-holds" keeps the option: the chain's last option at a state
+        whose leading gates are open up to its group (the door's pull with the handle grasped,
+        bring_ball's place with the ball grasped). `option` [...], `stage_values` [..., N]."""
+        last = self.spec.num_options - 1
+        group = int(option_groups(self.env.task)[last])
+        return (option == last) & (progress(self.env.task, stage_values) >= group)
 
     def _store(self, ts: TrainState, key: jax.Array, action: jax.Array, nxt):
         """The rest of `collect` once the envs have stepped to `nxt`: reward, count bonus,
@@ -728,20 +737,20 @@ class Learner:
         num_episodes: int,
         deterministic=True,
         record=False,
-        greedy_terminations=False,
+        terminations="sampled",
     ):
         """Whole episodes; `deterministic` takes the actors' mean actions and the argmax of π_Ω.
 
         Terminations stay Bernoulli samples of β (Algorithm 4, line 5: the entropy term of
         Eq. 3.8 keeps β away from 0 and 1 wherever the option values agree, so the policy the
-        options learned is the sampled one). `greedy_terminations` terminates instead where
-        β > 0.5, the more likely outcome: an analysis of where the terminations point, not the
-        learned behaviour. Returns per-step `task_potential` (of s'), `option` and
-        `stage_values` (of the state it acted in), `reward`, and at s' the current option's
-        `beta`, every option's value `option_values` [.., N] (from the target critics, as Û
-        reads them) and `next_stage_values`, all [T, E, ...]; and the per-episode
-        `max_potential`, `return` [E]. With `record`, also `data`: the env data of episode 0
-        after each step, [T, ...].
+        options learned is the sampled one) unless `terminations` (EVAL_TERMINATIONS) names an
+        analysis: "greedy" terminates where β > 0.5, the more likely outcome; "last-holds" keeps
+        the chain's last option while its gates are open. Returns per-step `task_potential`
+        (of s'), `option` and `stage_values` (of the state it acted in), `reward`, and at s'
+        the current option's `beta`, every option's value `option_values` [.., N] (from the
+        target critics, as Û reads them) and `next_stage_values`, all [T, E, ...]; and the
+        per-episode `max_potential`, `return` [E]. With `record`, also `data`: the env data of
+        episode 0 after each step, [T, ...].
         """
         return self._evaluate(
             params,
@@ -750,7 +759,7 @@ class Learner:
             num_episodes,
             deterministic,
             record,
-            greedy_terminations=greedy_terminations,
+            terminations=terminations,
         )
 
     def evaluate_seeds(
@@ -761,7 +770,7 @@ class Learner:
         num_episodes: int,
         deterministic=True,
         record=False,
-        greedy_terminations=False,
+        terminations="sampled",
     ):
         """`jax.vmap(evaluate, in_axes=(0, 0, None))` over the seed axis of the networks, every
         seed on the same episodes (`key`), with the seeds' envs stepped as one batch (see
@@ -775,7 +784,7 @@ class Learner:
             num_episodes,
             deterministic,
             record,
-            greedy_terminations=greedy_terminations,
+            terminations=terminations,
             num_seeds=num_seeds,
         )
 
@@ -788,9 +797,18 @@ class Learner:
         deterministic,
         record,
         *,
-        greedy_terminations: bool,
+        terminations: str,
         num_seeds: int | None = None,
     ):
+        if terminations not in EVAL_TERMINATIONS:
+            raise ValueError(
+                f"unknown terminations {terminations!r}; choose one of {EVAL_TERMINATIONS}"
+            )
+        if terminations == "last-holds" and self.spec.execution != "options-chain":
+            raise ValueError(
+                f"terminations 'last-holds' is the options chain's (no wrap to its first "
+                f"option); {self.spec.execution} has no chain order"
+            )
         benv = BatchedEnv(self.env, num_episodes)
         if num_seeds is None:
             over, env_step, reset = _unbatched, benv.step, benv.reset
@@ -816,11 +834,13 @@ class Learner:
             r = self.task_reward(nxt, option)
             s2 = nxt.info["final_obs"]
             beta = self.termination_probs(params, option, s2)
-            if greedy_terminations:
+            if terminations == "greedy":
                 terminate = beta > 0.5
             else:
                 terminate = jax.random.uniform(k_term, beta.shape) < beta
             sv2 = nxt.info["final_stage_values"]
+            if terminations == "last-holds":
+                terminate = terminate & ~self.last_option_holds(option, sv2)
             # Every option's value at s', for option-critic's choice and for the switching
             # diagnostics of every options agent (`seqsoac_jax.evaluation.switching`).
             values2 = self.every_option_value(params, target_critic, s2, sv2, k_val)

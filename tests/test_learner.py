@@ -706,15 +706,57 @@ def test_train_is_init_and_every_chunk_in_one_pure_program(env):
     assert not np.allclose(theirs[0], theirs[1])
 
 
+class SwitchesBothOn(Switches):
+    """Switches whose episodes start with both switches on: every state has the flag option's
+    gates open, so the options chain's last option is where "last-holds" keeps it."""
+
+    def reset(self, key):
+        state = super().reset(key)
+        s = dict(state.data, on_1=jnp.ones(()), on_2=jnp.ones(()))
+        info = dict(state.info, stage_values=self.task.stage_values(s))
+        return state.replace(data=s, obs=self._observe(s), info=info)
+
+
+def test_last_holds_keeps_the_chains_last_option_where_its_gates_are_open(learner):
+    """`evaluate(..., terminations="last-holds")`: the chain's last option does not end (no wrap
+    to the first) at states with its gates open, and the episodes are the sampled ones
+    elsewhere; only the chain has a last option to keep."""
+    key = jax.random.PRNGKey(3)
+    ts = jax.jit(learner.init)(key)
+    last = learner.spec.num_options - 1
+
+    def run(lr, mode):
+        ev = jax.jit(lambda p, t: lr.evaluate(p, t, key, 8, terminations=mode))
+        return jax.device_get(ev(ts.params, ts.target_critic))
+
+    on = Learner(SwitchesBothOn(), learner.agent, learner.train_cfg)
+    sampled, held = run(on, "sampled"), run(on, "last-holds")
+    wraps = lambda ev: (ev["option"][:-1] == last) & (ev["option"][1:] != last)  # noqa: E731
+    assert (held["option"] == last).any() and wraps(sampled).any()  # so the test says something
+    assert not wraps(held).any()
+    # Where the gates are shut the mode changes nothing: the same draws, the same episodes.
+    sampled, held = run(learner, "sampled"), run(learner, "last-holds")
+    assert not learner.last_option_holds(sampled["option"], sampled["next_stage_values"]).any()
+    for k in ("option", "reward", "task_potential"):
+        np.testing.assert_array_equal(held[k], sampled[k])
+    for execution in ("option-critic", "sac"):
+        other = Learner(learner.env, AgentConfig(**TINY, execution=execution), learner.train_cfg)
+        with pytest.raises(ValueError, match="'last-holds' is the options chain's"):
+            other.evaluate(ts.params, ts.target_critic, key, 2, terminations="last-holds")
+    with pytest.raises(ValueError, match="unknown terminations 'never'"):
+        learner.evaluate(ts.params, ts.target_critic, key, 2, terminations="never")
+
+
 def test_greedy_terminations_hand_over_exactly_where_beta_exceeds_a_half(learner):
-    """`evaluate(..., greedy_terminations=True)` hands the chain on at the step after each β > 0.5
+    """`evaluate(..., terminations="greedy")` hands the chain on at the step after each β > 0.5
     and nowhere else; the default samples β (Algorithm 4), which at the initial β near 0.5
     disagrees with that threshold on some steps."""
     key = jax.random.PRNGKey(3)
     ts = jax.jit(learner.init)(key)
 
     def handovers(greedy):
-        run = jax.jit(lambda p, t: learner.evaluate(p, t, key, 8, greedy_terminations=greedy))
+        mode = "greedy" if greedy else "sampled"
+        run = jax.jit(lambda p, t: learner.evaluate(p, t, key, 8, terminations=mode))
         ev = jax.device_get(run(ts.params, ts.target_critic))
         switched = ev["option"][1:] != ev["option"][:-1]
         return switched, ev["beta"][:-1] > 0.5
@@ -727,7 +769,7 @@ def test_greedy_terminations_hand_over_exactly_where_beta_exceeds_a_half(learner
     # The same where the seeds' envs step as one batch (`evaluate_seeds`, experiments.evaluate).
     seeds = Learner(learner.env, learner.agent, TrainConfig(num_envs=4, chunk_steps=5, num_seeds=2))
     tss = jax.jit(seeds.init_seeds)(jax.random.split(key, 2))
-    run = jax.jit(lambda p, t: seeds.evaluate_seeds(p, t, key, 8, greedy_terminations=True))
+    run = jax.jit(lambda p, t: seeds.evaluate_seeds(p, t, key, 8, terminations="greedy"))
     ev = jax.device_get(run(tss.params, tss.target_critic))
     above = ev["beta"][:, :-1] > 0.5
     assert above.any() and (~above).any()
