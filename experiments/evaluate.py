@@ -165,13 +165,18 @@ def main(argv=None):
     config_path = os.path.join(a.run, "config.json")
     if not os.path.exists(config_path):
         raise SystemExit(f"error: {a.run!r} is not a run folder (no config.json)")
-    if checkpoint.latest(a.run) is None and checkpoint.saved_networks(a.run) is None:
-        raise SystemExit(f"error: no checkpoint and no saved networks in {a.run!r}")
     with open(config_path) as f:
         config_json = f.read()
     config = json.loads(config_json)
     run = config["Run"]
     agent = AgentConfig(**_tuples(config["AgentConfig"]))
+    if a.terminations == "last-holds" and agent.execution != "options-chain":
+        raise SystemExit(
+            f"error: --terminations last-holds is the options chain's (no wrap to its first "
+            f"option); {a.run!r} is a run of {agent.execution}"
+        )
+    if checkpoint.latest(a.run) is None and checkpoint.saved_networks(a.run) is None:
+        raise SystemExit(f"error: no checkpoint and no saved networks in {a.run!r}")
     train = TrainConfig(**config["TrainConfig"])
     physics = a.physics or run["physics"]
     env_cfg = run.get("env_overrides", {})

@@ -173,6 +173,26 @@ def test_override_values_parse_as_python_literals_and_float_words():
     assert got["alpha"] == (0.1, 0) and got["name"] == "relu" and got["n"] == 3
 
 
+def test_last_holds_terminations_are_refused_for_a_run_without_a_chain(tmp_path):
+    """`--terminations last-holds` keeps the chain's last option: a run of option-critic or SAC
+    is one clear error, before any checkpoint is read."""
+    import dataclasses
+
+    from seqsoac_jax.config import AgentConfig, TrainConfig
+
+    for execution in ("option-critic", "sac"):
+        folder = tmp_path / execution
+        folder.mkdir()
+        config = {
+            "AgentConfig": dataclasses.asdict(AgentConfig(execution=execution)),
+            "TrainConfig": dataclasses.asdict(TrainConfig()),
+            "Run": {"env": "switches", "physics": None},
+        }
+        (folder / "config.json").write_text(json.dumps(config))
+        with pytest.raises(SystemExit, match=f"options chain's .* is a run of {execution}"):
+            evaluate.main([str(folder), "--terminations", "last-holds"])
+
+
 def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):
     """--time-limit ends training after the chunk that crosses it, checkpointed and evaluated."""
     argv = ["--num-envs", "4", "--chunk-steps", "10", "--total-steps", "400"]
