@@ -169,14 +169,15 @@ def main(argv=None):
         config_json = f.read()
     config = json.loads(config_json)
     run = config["Run"]
-    agent = AgentConfig(**_tuples(config["AgentConfig"]))
-    if a.terminations == "last-holds" and agent.execution != "options-chain":
+    execution = config.get("AgentConfig", {}).get("execution", "options-chain")
+    if a.terminations == "last-holds" and execution != "options-chain":
         raise SystemExit(
             f"error: --terminations last-holds is the options chain's (no wrap to its first "
-            f"option); {a.run!r} is a run of {agent.execution}"
+            f"option); {a.run!r} is a run of {execution}"
         )
     if checkpoint.latest(a.run) is None and checkpoint.saved_networks(a.run) is None:
         raise SystemExit(f"error: no checkpoint and no saved networks in {a.run!r}")
+    agent = AgentConfig(**_tuples(config["AgentConfig"]))
     train = TrainConfig(**config["TrainConfig"])
     physics = a.physics or run["physics"]
     env_cfg = run.get("env_overrides", {})

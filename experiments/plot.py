@@ -67,6 +67,7 @@ def load_run(run_dir: str) -> dict:
         # Where the run's settings left its preset and its env's defaults; `load_runs` sets
         # "group" and "shared" from them.
         "overrides": {**run_cfg.get("agent_overrides", {}), **run_cfg.get("env_overrides", {})},
+        "layout": {k: config.get("TrainConfig", {}).get(k) for k in LAYOUT_FIELDS},
         "env": run_cfg.get("env", "?"),
         "physics": run_cfg.get("physics"),
         "option_reward": config["AgentConfig"].get("option_reward", "def7"),
@@ -78,13 +79,17 @@ def load_run(run_dir: str) -> dict:
 
 
 _NONE = object()  # an override a run does not have
+# TrainConfig fields that set the env steps a run logs at: no override, but runs that differ in
+# them (a scaling comparison) are lines of their own, not one pool (`check_pooled`).
+LAYOUT_FIELDS = ("num_envs", "chunk_steps")
 
 
 def label_groups(runs: list[dict]) -> dict[str, dict]:
     """Give each run its "group" (`run_group`): its agent with the overrides that not all runs
-    of its env share. The shared ones (e.g. a replay size that every run of a reproduction set
-    to fit the GPU) are a setting of the comparison, not an ablation: stored as each run's
-    "shared" (for the figures' titles and the report) and returned per env (`shared_by_env`)."""
+    of its env share, and its num_envs and chunk_steps where those differ among them. The
+    shared overrides (e.g. a replay size that every run of a reproduction set to fit the GPU)
+    are a setting of the comparison, not an ablation: stored as each run's "shared" (for the
+    figures' titles and the report) and returned per env (`shared_by_env`)."""
     for env in dict.fromkeys(r["env"] for r in runs):
         env_runs = [r for r in runs if r["env"] == env]
         first = env_runs[0]["overrides"]
@@ -94,8 +99,12 @@ def label_groups(runs: list[dict]) -> dict[str, dict]:
             for k, v in first.items()
             if all(r["overrides"].get(k, _NONE) == v for r in env_runs)
         }
+        layout = [
+            k for k in LAYOUT_FIELDS if len({r.get("layout", {}).get(k) for r in env_runs}) > 1
+        ]
         for run in env_runs:
             own = {k: v for k, v in run["overrides"].items() if k not in shared}
+            own.update({k: run.get("layout", {}).get(k) for k in layout})
             run["group"], run["shared"] = run_group(run["agent"], own), shared
     return shared_by_env(runs)
 
@@ -136,8 +145,9 @@ def load_runs(run_dirs: list[str]) -> list[dict]:
 def check_pooled(runs: list[dict]) -> None:
     """Runs of one group (`label_groups`: same env, agent and overrides) pool their seeds into
     one curve, chunk by chunk (`curves`): a clear error where their chunks end at other env
-    steps (another num_envs or chunk_steps), since chunk k would mix two points of training;
-    a note where one run is longer, since the pool ends where its shortest run does."""
+    steps (runs of one num_envs and chunk_steps whose logs differ, e.g. one with a gap), since
+    chunk k would mix two points of training; a note where one run is longer, since the pool
+    ends where its shortest run does."""
     by_group = defaultdict(list)
     for run in runs:
         by_group[run["env"], run["group"]].append(run)
@@ -148,10 +158,11 @@ def check_pooled(runs: list[dict]) -> None:
         t = min(len(s) for s in steps)
         for run, s in zip(members[1:], steps[1:], strict=True):
             if s[:t] != steps[0][:t]:
+                k = next(i for i in range(t) if s[i] != steps[0][i])
                 raise SystemExit(
-                    f"error: {env} / {group} pools runs whose chunks end at other env steps "
-                    f"({members[0]['dir']}: {steps[0][:2]}..., {run['dir']}: {s[:2]}...): "
-                    "pool only runs of one num_envs and chunk_steps, or give them other overrides"
+                    f"error: {env} / {group} pools runs whose logs differ at row {k}: env steps "
+                    f"{steps[0][k]:,} in {members[0]['dir']}, {s[k]:,} in {run['dir']}; "
+                    "plot or report them apart"
                 )
         if any(len(s) != t for s in steps):
             ends = zip(members, steps, strict=True)

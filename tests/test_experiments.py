@@ -190,7 +190,7 @@ def test_last_holds_terminations_are_refused_for_a_run_without_a_chain(tmp_path)
         }
         (folder / "config.json").write_text(json.dumps(config))
         with pytest.raises(SystemExit, match=f"options chain's .* is a run of {execution}"):
-            evaluate.main([str(folder), "--terminations", "last-holds"])
+            evaluate.main([str(folder), "--terminations", "last-holds", "--compile-cache", "none"])
 
 
 def test_time_limit_stops_with_a_checkpoint(tmp_path, monkeypatch):

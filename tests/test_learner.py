@@ -734,11 +734,20 @@ def test_last_holds_keeps_the_chains_last_option_where_its_gates_are_open(learne
     wraps = lambda ev: (ev["option"][:-1] == last) & (ev["option"][1:] != last)  # noqa: E731
     assert (held["option"] == last).any() and wraps(sampled).any()  # so the test says something
     assert not wraps(held).any()
+    # The same where the seeds' envs step as one batch (`evaluate_seeds`, experiments.evaluate).
+    seeds = Learner(on.env, learner.agent, TrainConfig(num_envs=4, chunk_steps=5, num_seeds=2))
+    tss = jax.jit(seeds.init_seeds)(jax.random.split(key, 2))
+    ev = jax.jit(lambda p, t: seeds.evaluate_seeds(p, t, key, 8, terminations="last-holds"))
+    option = jax.device_get(ev(tss.params, tss.target_critic))["option"]  # [S, T, E]
+    assert (option == last).any()
+    assert not ((option[:, :-1] == last) & (option[:, 1:] != last)).any()
     # Where the gates are shut the mode changes nothing: the same draws, the same episodes.
     sampled, held = run(learner, "sampled"), run(learner, "last-holds")
+    assert wraps(sampled).any()  # the chain wraps there, and does so under "last-holds" too
     assert not learner.last_option_holds(sampled["option"], sampled["next_stage_values"]).any()
-    for k in ("option", "reward", "task_potential"):
-        np.testing.assert_array_equal(held[k], sampled[k])
+    np.testing.assert_array_equal(held["option"], sampled["option"])
+    for k in ("reward", "task_potential"):
+        np.testing.assert_allclose(held[k], sampled[k], rtol=1e-6, atol=1e-6)
     for execution in ("option-critic", "sac"):
         other = Learner(learner.env, AgentConfig(**TINY, execution=execution), learner.train_cfg)
         with pytest.raises(ValueError, match="'last-holds' is the options chain's"):

@@ -259,7 +259,11 @@ def test_pooled_runs_must_share_their_chunks_and_a_shorter_one_is_named(tmp_path
 
     from experiments.plot import curves, load_runs
 
-    config = {"AgentConfig": {"execution": "sac"}, "Run": {"env": "door", "physics": "fast"}}
+    config = {
+        "AgentConfig": {"execution": "sac"},
+        "Run": {"env": "door", "physics": "fast"},
+        "TrainConfig": {"num_envs": 4, "chunk_steps": 5},
+    }
 
     def folder(name, steps):
         (tmp_path / name).mkdir()
@@ -276,9 +280,14 @@ def test_pooled_runs_must_share_their_chunks_and_a_shorter_one_is_named(tmp_path
     assert steps.tolist() == [10, 20] and vals.shape == (2, 2)
     load_runs([long, folder("again", [10, 20, 30])])
     assert capsys.readouterr().err == ""  # equal runs pool without a note
-    other = folder("other", [15, 30])
-    with pytest.raises(SystemExit, match=r"chunks end at other env steps .*other: \[15, 30\]"):
-        load_runs([long, other])
+    gap = folder("gap", [10, 30])  # the same layout, a row missing
+    with pytest.raises(SystemExit, match=r"logs differ at row 1: env steps 20 in .*long, 30 in"):
+        load_runs([long, gap])
+    # Runs of other num_envs (a scaling comparison) are lines of their own, not one pool.
+    config["TrainConfig"] = {"num_envs": 8, "chunk_steps": 5}
+    wide = folder("wide", [15, 30])
+    groups = {r["dir"]: r["group"] for r in load_runs([long, wide])}
+    assert groups == {long: "sac (num_envs=4)", wide: "sac (num_envs=8)"}
 
 
 def test_a_greedy_terminations_evaluation_is_no_physics_check(tmp_path):
