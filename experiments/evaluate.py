@@ -35,7 +35,7 @@ import numpy as np
 import envs
 from seqsoac_jax import checkpoint, distributed
 from seqsoac_jax.config import AgentConfig, TrainConfig
-from seqsoac_jax.evaluation import EVAL_TERMINATIONS
+from seqsoac_jax.evaluation import EVAL_TERMINATIONS, check_terminations
 
 
 def _tuples(d: dict) -> dict:
@@ -169,12 +169,11 @@ def main(argv=None):
         config_json = f.read()
     config = json.loads(config_json)
     run = config["Run"]
-    execution = config.get("AgentConfig", {}).get("execution", "options-chain")
-    if a.terminations == "last-holds" and execution != "options-chain":
-        raise SystemExit(
-            f"error: --terminations last-holds is the options chain's (no wrap to its first "
-            f"option); {a.run!r} is a run of {execution}"
-        )
+    try:  # before the checkpoint is read: the mode needs only the run's agent
+        execution = config.get("AgentConfig", {}).get("execution", AgentConfig.execution)
+        check_terminations(a.terminations, execution)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
     if checkpoint.latest(a.run) is None and checkpoint.saved_networks(a.run) is None:
         raise SystemExit(f"error: no checkpoint and no saved networks in {a.run!r}")
     agent = AgentConfig(**_tuples(config["AgentConfig"]))

@@ -41,6 +41,20 @@ MAX_TOLERANCE = 1e-3  # "at the maximum": within 0.1 % of it
 # it would do with the last option's β near 0 there, as the thesis's clean option use has it).
 EVAL_TERMINATIONS = ("sampled", "greedy", "last-holds")
 
+
+def check_terminations(terminations: str, execution: str) -> None:
+    """A clear ValueError for a mode outside EVAL_TERMINATIONS, or for "last-holds" where the
+    agent (`AgentConfig.execution`) has no chain order to keep."""
+    if terminations not in EVAL_TERMINATIONS:
+        choices = EVAL_TERMINATIONS
+        raise ValueError(f"unknown terminations {terminations!r}; choose one of {choices}")
+    if terminations == "last-holds" and execution != "options-chain":
+        raise ValueError(
+            "terminations 'last-holds' is the options chain's (no wrap to its first option); "
+            f"this is a run of {execution}"
+        )
+
+
 # The partition score's definition, recorded beside it: 1 counted only the options behind the
 # progress (before 2026-12-21); 2 also those ahead of it. Scores of two definitions never compare.
 PARTITION_VERSION = 2

@@ -25,7 +25,7 @@ from envs.base import Env
 from envs.wrappers import BatchedEnv
 from seqsoac_jax import losses, replay
 from seqsoac_jax.config import AgentConfig, TrainConfig, check_compatible, per_option
-from seqsoac_jax.evaluation import EVAL_TERMINATIONS, option_groups, progress
+from seqsoac_jax.evaluation import check_terminations, option_groups, progress
 from seqsoac_jax.networks import Networks
 from seqsoac_jax.options import AgentSpec, chain_next, first_option, next_option
 from seqsoac_jax.tasks import count_and_bonus, option_reward_by_scheme
@@ -800,15 +800,7 @@ class Learner:
         terminations: str,
         num_seeds: int | None = None,
     ):
-        if terminations not in EVAL_TERMINATIONS:
-            raise ValueError(
-                f"unknown terminations {terminations!r}; choose one of {EVAL_TERMINATIONS}"
-            )
-        if terminations == "last-holds" and self.spec.execution != "options-chain":
-            raise ValueError(
-                f"terminations 'last-holds' is the options chain's (no wrap to its first "
-                f"option); {self.spec.execution} has no chain order"
-            )
+        check_terminations(terminations, self.spec.execution)
         benv = BatchedEnv(self.env, num_episodes)
         if num_seeds is None:
             over, env_step, reset = _unbatched, benv.step, benv.reset
